@@ -4,8 +4,10 @@ and a second empty store beside a test's own, for a run to compare with.
 Unlike :func:`plantfiles.store_content`, which names the ingest tables, this reads
 every table the schema has (so stages added later, such as quality, are
 compared too), without what legitimately differs between two runs of the same
-night: surrogate keys (a rolled-back PostgreSQL sequence skips numbers) and the
-input hashes made from them, clock times, and the folders the runs happened to live in.
+night: surrogate keys (a rolled-back PostgreSQL sequence skips numbers), clock times,
+and the folders the runs happened to live in. Input hashes are compared: they name
+their inputs by content (pipeline.compute.inputs.report_key), so they must not
+differ when only the ids do.
 """
 
 from __future__ import annotations
@@ -20,9 +22,6 @@ from sqlalchemy.engine import make_url
 
 from db import models
 
-#: Change-detection keys hashed from surrogate keys (pipeline.compute.inputs.input_hash hashes the
-#: bench run's and CMM report's ids), so they differ exactly when the ids do.
-DERIVED_FROM_IDS = {"input_hash"}
 #: Columns that hold when something ran, not what it found.
 CLOCK_COLUMNS = {"created_at", "computed_at", "finished_at", "graded_at"}
 CLOCK_BY_TABLE = {("ingest_log", "started_at")}
@@ -38,8 +37,7 @@ def store_dump(url: str, roots: list[Path]) -> dict:
         for table in meta.sorted_tables:
             if table.name == "alembic_version":
                 continue
-            kept = [c for c in table.columns
-                    if not _surrogate(c) and not _clock(table.name, c) and c.name not in DERIVED_FROM_IDS]
+            kept = [c for c in table.columns if not _surrogate(c) and not _clock(table.name, c)]
             dump[table.name] = Counter(tuple(_plain(v, roots) for v in row)
                                        for row in conn.execute(select(*kept)))
         P, R, V = models.Prediction, models.BenchRun, models.ModelVersion

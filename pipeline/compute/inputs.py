@@ -4,6 +4,10 @@ A bench run is predicted from its gear set's product design, its own measured
 motion and the latest CMM report of its rack measured *before* the run started
 (formats.md: a rack may be re-measured, every report is kept; a report made
 after the bench test, e.g. an audit, is not what the gear set was built from).
+
+The inputs are named by content, not by the store's ids, in the change-detection
+hash: an id is only the order rows happened to be inserted in (a killed ingest
+on PostgreSQL skips sequence numbers), so the same night would hash otherwise.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 from sqlalchemy import select
-from sqlalchemy.orm import Session
+from sqlalchemy.orm import Session, aliased
 
 from db import models
 from pipeline.ingest.product import Product
@@ -39,6 +43,8 @@ class RunInput:
     started_at: datetime
     series_path: str
     cmm_report_id: int | None
+    bench_run_sha256: str            # of its bench file, which holds this run alone
+    cmm_report_key: str | None       # report_key() of the report
 
     @property
     def run_key(self) -> str:
@@ -52,21 +58,33 @@ class RunInput:
 
 def plan_runs(session: Session, serials: list[str] | None = None) -> list[RunInput]:
     """Every bench run (of ``serials``, or all), each with the latest report of its rack before it."""
-    BR, GS, CR = models.BenchRun, models.GearSet, models.CmmReport
+    BR, GS, CR, IL = models.BenchRun, models.GearSet, models.CmmReport, models.IngestLog
     # Ties in time go to the report ingested last: the CMM room sent a correction.
     latest = (select(CR.id).where(CR.rack_serial == GS.rack_serial, CR.measured_at < BR.started_at)
               .order_by(CR.measured_at.desc(), CR.id.desc()).limit(1).correlate(BR, GS).scalar_subquery())
-    query = (select(BR.id, BR.gear_set_serial, GS.rack_serial, GS.product_id, BR.test, BR.started_at,
-                    BR.series_path, latest)
-             .join(GS, GS.serial == BR.gear_set_serial).order_by(BR.gear_set_serial, BR.started_at, BR.id))
+    runs = (select(BR.id, BR.gear_set_serial, GS.rack_serial, GS.product_id, BR.test, BR.started_at,
+                   BR.series_path, latest.label("cmm_report_id"), IL.sha256)
+            .join(GS, GS.serial == BR.gear_set_serial).join(IL, IL.id == BR.ingest_id))
     if serials:
-        query = query.where(BR.gear_set_serial.in_(serials))
-    return [RunInput(*row) for row in session.execute(query)]
+        runs = runs.where(BR.gear_set_serial.in_(serials))
+    runs = runs.subquery()
+    report_file = aliased(IL)
+    query = (select(*runs.c, report_file.sha256, CR.rack_serial, CR.measured_at)
+             .outerjoin(CR, CR.id == runs.c.cmm_report_id).outerjoin(report_file, report_file.id == CR.ingest_id)
+             .order_by(runs.c.gear_set_serial, runs.c.started_at, runs.c.id))
+    return [RunInput(*row[:9], None if row[7] is None else report_key(*row[9:])) for row in session.execute(query)]
+
+
+def report_key(file_sha256: str, rack_serial: str, measured_at: datetime) -> str:
+    """A CMM report by content: its file's sha256 and which of the file's reports it is (one per
+    rack and measurement time, as ``cmm_reports`` is unique on them within a file)."""
+    return f"{file_sha256}:{rack_serial}:{measured_at.isoformat()}"
 
 
 def input_hash(run: RunInput, design: dict | None, version_config: dict) -> str:
-    """sha256 of everything a prediction is a function of; reports and runs never change once stored."""
-    payload = {"cmm_report_id": run.cmm_report_id, "bench_run_id": run.bench_run_id, "product": design,
+    """sha256 of everything a prediction is a function of; reports and runs never change once stored,
+    so their files' sha256 stand for them."""
+    payload = {"cmm_report": run.cmm_report_key, "bench_run": run.bench_run_sha256, "product": design,
                "model_version": version_config}
     return hashlib.sha256(json.dumps(payload, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 

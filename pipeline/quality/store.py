@@ -2,10 +2,11 @@
 
 Incremental and idempotent like the compute stage: every report and gear set
 has an input hash (its report, its latest runs, its product's design, the
-rules' version); what is stored with the same hash is left alone, so a rerun
-writes nothing and leaves identical rows. What changed is replaced in one
-transaction per chunk of gear sets, so a crash leaves each gear set either
-judged or still due.
+rules' version; reports and runs named by their files' content, as compute
+names them, never by the store's ids); what is stored with the same hash is
+left alone, so a rerun writes nothing and leaves identical rows. What changed
+is replaced in one transaction per chunk of gear sets, so a crash leaves each
+gear set either judged or still due.
 
 Per gear set, and per rack measured but not assembled yet (its gear set to be;
 docs/quality.md, "Stored classes and flags"):
@@ -34,6 +35,7 @@ from sqlalchemy import Connection, Engine, delete, insert, select
 from db import models as m
 from db.engine import session_factory
 from db.series import SeriesStore
+from pipeline.compute.inputs import report_key
 from pipeline.compute.versions import baseline, ensure_versions
 from pipeline.ingest.product import Product
 from pipeline.physics.geometry import RackGeometry
@@ -71,7 +73,8 @@ def run_quality(engine: Engine, series: SeriesStore, serials: Sequence[str] | No
         inputs = _read_inputs(conn, serials)
     products, bad = _products(inputs["designs"])
     reports = inputs["reports"]
-    reports["input_hash"] = [_hash(r, inputs["designs"].get(p)) for r, p in zip(reports["id"], reports["product_id"])]
+    reports["input_hash"] = [_hash(report_key(sha, rack, at), inputs["designs"].get(p)) for sha, rack, at, p in
+                             zip(reports["sha256"], reports["rack_serial"], reports["measured_at"], reports["product_id"])]
     plan = plan_gear_sets(inputs["gear_sets"], inputs["runs"], reports)
 
     waiting = ~plan["product_id"].isin(list(products))
@@ -108,15 +111,17 @@ def run_quality(engine: Engine, series: SeriesStore, serials: Sequence[str] | No
 
 
 def _read_inputs(conn: Connection, serials: Sequence[str] | None) -> dict:
-    CR, GS, BR = m.CmmReport, m.GearSet, m.BenchRun
+    CR, GS, BR, IL = m.CmmReport, m.GearSet, m.BenchRun, m.IngestLog
     gear_sets = select(GS.serial, GS.rack_serial, GS.product_id)
-    runs = select(BR.id, BR.gear_set_serial, BR.test, BR.station, BR.started_at, BR.series_path)
+    runs = (select(BR.id, BR.gear_set_serial, BR.test, BR.station, BR.started_at, BR.series_path, IL.sha256)
+            .join(IL, IL.id == BR.ingest_id))
     if serials:
         gear_sets = gear_sets.where(GS.serial.in_(list(serials)))
         runs = runs.where(BR.gear_set_serial.in_(list(serials)))
     return {
         "designs": dict(conn.execute(select(m.Product.id, m.Product.design)).all()),
-        "reports": _frame(conn, select(CR.id, CR.rack_serial, CR.product_id, CR.measured_at)),
+        "reports": _frame(conn, select(CR.id, CR.rack_serial, CR.product_id, CR.measured_at, IL.sha256)
+                          .join(IL, IL.id == CR.ingest_id)),
         "gear_sets": _frame(conn, gear_sets),
         "runs": _frame(conn, runs),
         "graded": dict(conn.execute(select(m.RackQuality.cmm_report_id, m.RackQuality.input_hash)).all()),
@@ -161,6 +166,7 @@ def plan_gear_sets(gear_sets: pd.DataFrame, runs: pd.DataFrame, reports: pd.Data
         plan[f"{test}_path"] = plan["serial"].map(mine["series_path"])
         plan[f"{test}_at"] = plan["serial"].map(mine["started_at"])
         plan[f"{test}_station"] = plan["serial"].map(mine["station"])
+        plan[f"{test}_sha256"] = plan["serial"].map(mine["sha256"])
     # The rack-drive run names the day and station, as the dashboard's population does.
     has_rack = plan["rack_drive_run_id"].notna()
     plan["tested_at"] = pd.to_datetime(plan["rack_drive_at"].where(has_rack, plan["pinion_drive_at"]))
@@ -169,9 +175,9 @@ def plan_gear_sets(gear_sets: pd.DataFrame, runs: pd.DataFrame, reports: pd.Data
     plan["cmm_report_id"] = plan["rack_serial"].map(_chosen_reports(plan, reports)).astype("Int64")
     report_hash = reports.set_index("id")["input_hash"] if len(reports) else pd.Series(dtype=object)
     plan["input_hash"] = [
-        _hash(None if pd.isna(g) else g, None if pd.isna(r) else report_hash.get(int(r)), _int(a), _int(b))
-        for g, r, a, b in zip(plan["serial"], plan["cmm_report_id"], plan["rack_drive_run_id"],
-                              plan["pinion_drive_run_id"])]
+        _hash(_str(g), None if pd.isna(r) else report_hash.get(int(r)), _str(a), _str(b))
+        for g, r, a, b in zip(plan["serial"], plan["cmm_report_id"], plan["rack_drive_sha256"],
+                              plan["pinion_drive_sha256"])]
     return plan.reset_index(drop=True)
 
 
