@@ -13,8 +13,10 @@ import functools
 import json
 import os
 import re
+import stat
 import sys
 import tempfile
+import time
 from pathlib import Path
 from typing import Mapping, Sequence
 
@@ -36,6 +38,12 @@ RUN_KEY_COLUMN = "run_key"
 # Serials and run keys become folder and file names: no separators, no leading dot
 # (pyarrow and our own listing skip dot files, which is how temp files stay invisible).
 _SAFE_NAME = re.compile(r"[A-Za-z0-9_\-][A-Za-z0-9_.\-]*")
+# A write's temp file: ".<run key>.<mkstemp's random letters>.tmp", beside its target.
+_TEMP_SUFFIX = ".tmp"
+_TEMP_NAME = re.compile(rf"\.{_SAFE_NAME.pattern}\.[a-z0-9_]+{re.escape(_TEMP_SUFFIX)}")
+#: Age (s, by mtime) from which a temp file is a killed writer's: a live write takes well under a
+#: second, and an hour is wide of a stalled one and of clock skew on a shared file system.
+STALE_AFTER_S = 3600.0
 
 
 def run_key(test: str, sha256: str) -> str:
@@ -51,8 +59,10 @@ class SeriesStore:
                   durable: bool = True) -> str:
         """Store one run atomically, replacing any earlier file of the same run; returns its relative path.
 
-        ``durable=False`` leaves the file in the page cache (a crash of the process loses nothing,
-        a power cut may): the caller makes many runs durable at once with :meth:`sync`.
+        ``durable=False`` leaves a new file in the page cache (a crash of the process loses nothing,
+        a power cut may): the caller makes many runs durable at once with :meth:`sync`. A file it
+        replaces may be one a committed row points at, so the new content reaches the disk before
+        the rename all the same: a power cut leaves the old file or the new one, never an empty one.
         """
         table = to_table(data)
         relative = f"gear_set={_safe(gear_set_serial)}/{_safe(run_key)}.parquet"
@@ -61,13 +71,13 @@ class SeriesStore:
 
         # Same folder as the target, so os.replace is a rename on one file system: readers see
         # the old file or the whole new one, and a crash leaves at most a hidden temp file.
-        fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.stem}.", suffix=".tmp")
+        fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.stem}.", suffix=_TEMP_SUFFIX)
         try:
             with os.fdopen(fd, "wb") as f:
                 # mkstemp makes the file private (0600); the dashboard may run as another user.
                 os.fchmod(f.fileno(), 0o644)
                 pq.write_table(table, f, **WRITE_OPTIONS)
-                if durable:
+                if durable or final.exists():
                     f.flush()
                     os.fsync(f.fileno())
             os.replace(tmp, final)
@@ -82,6 +92,26 @@ class SeriesStore:
         """Every run written so far on disk, renames included: one file-system sync, not two fsyncs per run."""
         self.root.mkdir(parents=True, exist_ok=True)
         _syncfs(self.root)
+
+    def remove_stale_temporaries(self, older_than_s: float = STALE_AFTER_S) -> list[Path]:
+        """Remove the temp files that killed writers left in this store's gear-set folders; returns them.
+
+        Only this store's own temp names, and only those untouched for ``older_than_s``: a live
+        writer's temp is seconds old. Age, not the writer's pid: ingesters on other machines or in
+        other containers share the folder, and their pids mean nothing here.
+        """
+        removed = []
+        now = time.time()
+        for path in self.root.glob(f"gear_set=*/.*{_TEMP_SUFFIX}"):
+            try:
+                info = path.lstat()
+                if (_TEMP_NAME.fullmatch(path.name) and stat.S_ISREG(info.st_mode)
+                        and now - info.st_mtime > older_than_s):
+                    path.unlink()
+                    removed.append(path)
+            except FileNotFoundError:
+                pass            # renamed into place, or removed by another cleanup, since the listing
+        return removed
 
     def exists(self, relative_path: str) -> bool:
         return self._resolve(relative_path).exists()

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from pathlib import Path
 
 import numpy as np
 import pandas as pd
@@ -180,3 +181,21 @@ def test_read_run_stays_inside_the_store(store, tmp_path):
     pq.write_table(series.to_table(bench_frame(10)), tmp_path / "outside.parquet")
     with pytest.raises(ValueError, match="outside"):
         store.read_run("../outside.parquet")
+
+
+def test_a_write_that_is_not_durable_flushes_only_a_file_it_replaces(store, monkeypatch):
+    # A power cut cannot be staged here, so the fsyncs are what is checked: a replaced file may be
+    # one a committed row points at (a recomputed prediction), and must never be lost with the rename.
+    flushed = []
+    fsync = os.fsync
+    monkeypatch.setattr(series.os, "fsync", lambda fd: (flushed.append(os.readlink(f"/proc/self/fd/{fd}")), fsync(fd)))
+
+    path = store.write_run("GS1", "rack_drive_a", bench_frame(10), durable=False)
+    assert flushed == []                                        # a new file waits for the caller's sync()
+    store.write_run("GS1", "rack_drive_a", bench_frame(20), durable=False)
+    assert len(flushed) == 1 and Path(flushed[0]).name.startswith(".rack_drive_a.")    # the temp, before its rename
+    flushed.clear()
+    store.write_run("GS1", "rack_drive_b", bench_frame(10))
+    names = [Path(p).name for p in flushed]
+    assert len(names) == 2 and names[0].startswith(".rack_drive_b.") and names[1] == "gear_set=GS1"   # durable
+    assert len(store.read_run(path)) == 20
