@@ -99,6 +99,7 @@ def ingest_inbox(inbox: Path, sessions: sessionmaker[Session], series: SeriesSto
     commits the files one by one, in inbox order.
     """
     inbox = Path(inbox)
+    series.remove_stale_temporaries()          # what writers killed mid-file left
     items, waiting = scan(inbox)
     if on_scan:
         on_scan(len(items))
