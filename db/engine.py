@@ -2,7 +2,8 @@
 
 SQLite is the default single-machine store: WAL lets the dashboard read while
 ingestion writes, and foreign keys are off in SQLite unless asked for on every
-connection. PostgreSQL is the shared-server option and needs no tuning here.
+connection. PostgreSQL is the shared-server option and needs no tuning here. Readers that
+must never write (the dashboard, compute workers) open a read-only engine.
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from sqlalchemy.orm import Session, sessionmaker
 from db.migrate import upgrade
 from pipeline.config import Settings
 
-__all__ = ["make_engine", "session_factory", "upgrade"]
+__all__ = ["make_engine", "read_only_engine", "session_factory", "upgrade"]
 
 BUSY_TIMEOUT_MS = 30_000
 
@@ -67,6 +68,39 @@ def _switch_to_wal(cursor) -> None:
             if "locked" not in str(exc) or time.monotonic() > deadline:
                 raise
             time.sleep(0.05)
+
+
+def read_only_engine(url: str) -> Engine:
+    """An engine that cannot write, and whose every ``connect()`` block reads one snapshot.
+
+    One snapshot, because a page's queries (a table's rows and their count, a gear set's
+    report and runs) must agree with each other while the nightly job commits beside them.
+    """
+    engine = make_engine(url)
+    if engine.dialect.name == "sqlite":
+        event.listen(engine, "connect", _read_only_sqlite)
+        # pysqlite begins no transaction before a SELECT, so each statement would read the
+        # latest commit; an explicit BEGIN keeps the WAL snapshot of the first read.
+        event.listen(engine, "begin", lambda conn: conn.exec_driver_sql("BEGIN"))
+    else:
+        event.listen(engine, "connect", _read_only_pg)
+    return engine
+
+
+def _read_only_sqlite(dbapi_connection, _record) -> None:
+    dbapi_connection.isolation_level = None     # transactions are begun by the "begin" event
+    cursor = dbapi_connection.cursor()
+    cursor.execute("PRAGMA query_only=ON")
+    cursor.close()
+
+
+def _read_only_pg(dbapi_connection, _record) -> None:
+    # psycopg opens a transaction for SET unless autocommit; commit it so it does not linger.
+    # Repeatable read: one snapshot per transaction (a read-only one is never refused).
+    cursor = dbapi_connection.cursor()
+    cursor.execute("SET SESSION CHARACTERISTICS AS TRANSACTION READ ONLY, ISOLATION LEVEL REPEATABLE READ")
+    cursor.close()
+    dbapi_connection.commit()
 
 
 def session_factory(engine: Engine) -> sessionmaker[Session]:
