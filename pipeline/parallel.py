@@ -25,6 +25,8 @@ from functools import cache
 
 from threadpoolctl import threadpool_limits
 
+from pipeline.orphans import exit_with_this_process
+
 #: ``--dask local``: a LocalCluster on this machine instead of a scheduler's address.
 LOCAL = "local"
 #: Seconds to reach a scheduler and for it to have a worker: an address that answers
@@ -89,7 +91,7 @@ def executor(workers: int, dask: str | None = None, preload: Iterable[str] = ())
     ignored (the cluster has the workers it has). ``preload``: modules the pool's processes
     import once, before their first task. Raises :class:`ClusterUnavailable`.
     """
-    with (_processes(workers, preload) if dask is None else _dask_client(dask, workers)) as backend:
+    with (process_pool(workers, preload) if dask is None else _dask_client(dask, workers)) as backend:
         pool = Pool(workers, processes=backend) if dask is None else \
             Pool(len(backend.scheduler_info()["workers"]), client=backend)
         try:
@@ -98,12 +100,15 @@ def executor(workers: int, dask: str | None = None, preload: Iterable[str] = ())
             pool.cancel()
 
 
-def _processes(workers: int, preload: Iterable[str]) -> ProcessPoolExecutor:
-    # forkserver, as ingestion does: workers fork from a clean server, not from this process,
-    # so they inherit no open connection and no lock a thread (pyarrow's, a progress bar's) held.
+def process_pool(workers: int, preload: Iterable[str]) -> ProcessPoolExecutor:
+    """``workers`` processes that import ``preload`` once and exit when this process ends, killed or not."""
+    # forkserver: workers fork from a clean server, not from this process, so they inherit no open
+    # connection and no lock a thread (pyarrow's, a progress bar's) held; a forked child of a process
+    # whose pyarrow thread pools are running can deadlock (seen in ingestion).
     context = multiprocessing.get_context("forkserver")
     context.set_forkserver_preload(list(preload))
-    return ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    initializer, initargs = exit_with_this_process()
+    return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=initializer, initargs=initargs)
 
 
 def worker_count(workers: int | None, tasks: int, pool_from: int, dask: str | None) -> int:

@@ -21,10 +21,8 @@ product, rack or gear set) makes the transaction retry and see it.
 
 from __future__ import annotations
 
-import multiprocessing
 import os
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field, replace
 from datetime import datetime
 from functools import partial
@@ -48,6 +46,7 @@ from pipeline.ingest.faults import storage_fault
 from pipeline.ingest.filing import Destinations, destination, move, settle_waiting
 from pipeline.ingest.inbox import InboxItem, scan, sha256_of
 from pipeline.ingest.product import read_product
+from pipeline.parallel import process_pool
 
 __all__ = ["BATCH", "Destinations", "EXIT_QUARANTINED", "IngestSummary", "ingest_inbox"]
 
@@ -297,11 +296,7 @@ def _executor(workers: int | None, n_jobs: int):
     workers = (os.cpu_count() or 1) if workers is None else workers
     if workers <= 1 or n_jobs < _POOL_FROM:
         return _InProcess()
-    # forkserver, not fork: a forked child of a process whose pyarrow thread pools are running
-    # can deadlock (seen here); the server is forked once, early, and imports the readers once.
-    context = multiprocessing.get_context("forkserver")
-    context.set_forkserver_preload(["pipeline.ingest.run"])
-    return ProcessPoolExecutor(max_workers=workers, mp_context=context)
+    return process_pool(workers, preload=["pipeline.ingest.run"])    # the readers imported once
 
 
 class _InProcess:
