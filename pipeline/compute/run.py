@@ -5,7 +5,9 @@ bench run, product design, model version configuration); a run whose hash is
 the stored one is not computed again. Gear sets go to worker processes, here or
 on a Dask cluster (:mod:`pipeline.parallel`), which read the store read-only and
 write the prediction files; this process writes every SQL row, one transaction
-per gear set, after its files are in place.
+per gear set, after its files are in place and durable: the files of a batch of
+gear sets are made durable by one sync of the series store, as ingestion does,
+so no committed row points at a file a power cut could lose.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 from collections import Counter, defaultdict
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
+from itertools import islice
 
 from sqlalchemy import Engine, select
 from sqlalchemy.orm import Session, sessionmaker
@@ -23,8 +26,8 @@ from db.series import SeriesStore
 from pipeline.compute.inputs import RunInput, input_hash, plan_runs
 from pipeline.compute.models import REGISTRY, model_class, unavailable
 from pipeline.compute.versions import VersionSpec, baseline, ensure_versions
-from pipeline.compute.worker import GearSetTask, Job, compute_gear_set, compute_on_worker
-from pipeline.parallel import executor, worker_count
+from pipeline.compute.worker import PREDICTIONS_DIR, GearSetTask, Job, compute_gear_set, compute_on_worker
+from pipeline.parallel import LOCAL, executor, worker_count
 
 #: Exit status of ``rackqc compute`` when this run wrote error rows (0: every prediction ok).
 EXIT_PREDICTION_ERRORS = 4
@@ -32,6 +35,9 @@ ALL = "all"
 #: Gear sets to compute from which ``workers=None`` starts a process pool: its start (~1 s) is
 #: what a second core saves on ~100 gear sets of the analytical model (~20 ms CPU each).
 POOL_FROM = 100
+#: Gear sets per durability barrier: one sync of the series store for their prediction files,
+#: then their rows; small enough that a crash redoes little.
+BATCH = 16
 
 
 @dataclass
@@ -73,6 +79,8 @@ def compute(engine: Engine, series: SeriesStore, specs: list[VersionSpec], seria
     """
     sessions = session_factory(engine)
     summary = ComputeSummary()
+    for folder in (series.root / PREDICTIONS_DIR).glob("model=*"):     # each laid out as a series store
+        SeriesStore(folder).remove_stale_temporaries()
     with sessions.begin() as session:
         versions = ensure_versions(session, specs)
         runs = plan_runs(session, serials)
@@ -87,11 +95,14 @@ def compute(engine: Engine, series: SeriesStore, specs: list[VersionSpec], seria
         on_plan(len(tasks))
     workers = worker_count(workers, len(tasks), POOL_FROM, dask)
     names = {row.id: name for name, row in versions.items()}
-    for rows in _results(tasks, sessions, series, engine, workers, dask):
-        _write(sessions, series, rows, summary, names)
-        summary.gear_sets += 1
-        if on_gear_set:
-            on_gear_set(rows[0]["gear_set_serial"])
+    results = _results(tasks, sessions, series, engine, workers, dask)
+    while batch := list(islice(results, BATCH)):
+        series.sync()       # every file the batch's rows point at is on disk before the first commits
+        for rows in batch:
+            _write(sessions, series, rows, summary, names)
+            summary.gear_sets += 1
+            if on_gear_set:
+                on_gear_set(rows[0]["gear_set_serial"])
     return summary
 
 
@@ -122,8 +133,9 @@ def _results(tasks: list[GearSetTask], sessions: sessionmaker[Session], series: 
             yield compute_gear_set(task, sessions, series)
         return
     store = (engine.url.render_as_string(hide_password=False), str(series.root))
+    remote = dask not in (None, LOCAL)         # a scheduler's workers may write another machine's page cache
     with executor(min(workers, len(tasks)), dask, preload=["pipeline.compute.worker"]) as pool:
-        yield from pool.unordered(compute_on_worker, tasks, store)
+        yield from pool.unordered(compute_on_worker, tasks, store, remote)
 
 
 def _write(sessions: sessionmaker[Session], series: SeriesStore, rows: list[dict], summary: ComputeSummary,

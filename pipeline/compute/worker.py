@@ -2,7 +2,9 @@
 
 A worker reads the store and writes prediction files, and returns the SQL rows
 for the main process to write: SQLite has one writer, and one writer keeps the
-batch's transactions simple on PostgreSQL too. Every failure that belongs to a
+batch's transactions simple on PostgreSQL too. The files are not durable yet:
+the main process syncs the series store once per batch of gear sets before it
+commits their rows (pipeline.compute.run). Every failure that belongs to a
 gear set becomes an error row naming it; none stops the batch.
 """
 
@@ -17,7 +19,7 @@ import pandas as pd
 from pydantic import ValidationError
 from sqlalchemy.orm import Session, sessionmaker
 
-from db.engine import session_factory
+from db.engine import read_only_engine, session_factory
 from db.series import SeriesStore
 from pipeline.compute.inputs import RunInput, kinematics, load_report
 from pipeline.compute.models import Predictor, predictor
@@ -120,7 +122,8 @@ def _compute_job(job: Job, loaded: _Loaded) -> dict:
         first = (str(exc).strip().splitlines() or [""])[0]
         return _error_row(job, f"{run.describe()}, model {job.version}: internal error {type(exc).__name__}: {first}")
     prefix = f"{PREDICTIONS_DIR}/model={job.version}"
-    path = SeriesStore(loaded.series.root / prefix).write_run(run.gear_set_serial, run.run_key, frame)
+    # Not durable here: two fsyncs a file were 37 % of a worker's time; the batch's one sync replaces them.
+    path = SeriesStore(loaded.series.root / prefix).write_run(run.gear_set_serial, run.run_key, frame, durable=False)
     columns = summary_columns(samples, frame)
     if job.effects:  # the model error of a version with fitted effects is the out-of-sample one
         columns |= {RMS_COLUMNS[c]: v for c, v in prediction.oos_rms.items() if columns.get(RMS_COLUMNS[c]) is not None}
@@ -166,11 +169,17 @@ def _row(job: Job, status: str, error: str | None, series_path: str | None, colu
 def _read_only(db_url: str, series_root: str) -> tuple[sessionmaker[Session], SeriesStore]:
     """The store as a worker process reads it: opened once (connections never cross processes),
     read-only, since this process never writes a row."""
-    from dashboard.store import read_only_engine
-
     return session_factory(read_only_engine(db_url)), SeriesStore(series_root)
 
 
-def compute_on_worker(task: GearSetTask, store: tuple[str, str]) -> list[dict]:
-    """:func:`compute_gear_set` in a worker process; ``store`` is (database URL, series root)."""
-    return compute_gear_set(task, *_read_only(*store))
+def compute_on_worker(task: GearSetTask, store: tuple[str, str], sync_here: bool = False) -> list[dict]:
+    """:func:`compute_gear_set` in a worker process; ``store`` is (database URL, series root).
+
+    ``sync_here``: the worker may be on another machine, whose page cache the main process's
+    sync cannot reach, so it makes the gear set's files durable itself before returning their rows.
+    """
+    sessions, series = _read_only(*store)
+    rows = compute_gear_set(task, sessions, series)
+    if sync_here:
+        series.sync()
+    return rows
