@@ -6,8 +6,13 @@
 # Run it on an otherwise idle machine: wall times measure whatever else shares the cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-PY="${PYTHON:-.venv/bin/python}"
-[[ -x "$PY" ]] || PY=python3
+# The first Python that has rackqc's dependencies: $PYTHON, the checkout's .venv, the active venv, python3.
+PY="${PYTHON:-}"
+for candidate in .venv/bin/python "${VIRTUAL_ENV:-.venv}/bin/python" python3; do
+    [[ -n "$PY" ]] && break
+    "$candidate" -c "import pipeline.stages" 2>/dev/null && PY="$candidate"
+done
+[[ -n "$PY" ]] || { echo "no Python with rackqc installed: activate its venv or set PYTHON" >&2; exit 1; }
 
 if [[ -n "${QUICK:-}" ]]; then
     sizes=(ingest "--sets 20" analytical "--sets 200" multibody "--repeat 1" diagnose "--sets 2 --repeat 1"
@@ -17,9 +22,15 @@ else
            quality "--sets 2000" dask "--sets 12 --repeat 2" nightly "--sets 200,2000" dashboard "")
 fi
 
+failed=()
 for ((i = 0; i < ${#sizes[@]}; i += 2)); do
     name="${sizes[i]}"
     echo "=== benchmarks/bench_$name.py ${sizes[i + 1]}   (load average $(cut -d' ' -f1 /proc/loadavg))"
+    # One that fails does not keep the others from running; the run fails at the end, naming it.
     # shellcheck disable=SC2086
-    PYTHONUNBUFFERED=1 "$PY" "benchmarks/bench_$name.py" ${sizes[i + 1]}
+    PYTHONUNBUFFERED=1 "$PY" "benchmarks/bench_$name.py" ${sizes[i + 1]} || failed+=("bench_$name.py")
 done
+if ((${#failed[@]})); then
+    echo "=== failed: ${failed[*]}" >&2
+    exit 1
+fi
