@@ -78,7 +78,7 @@ def per_position_newton(model: MultibodyModel, rack: RackGeometry, s: np.ndarray
         if previous is not None:
             pose[0, :2] = previous[:2]
             pose[0, 2] += previous[2] - start[k - 1, 2]      # keep the last transmission error
-        contacts = contact_set(planes, flanks, pose, reference, model.stiffness_N_per_mm)
+        contacts = contact_set(planes, flanks, pose, reference, model.flank_stiffness_N_per_mm)
 
         def evaluate(q, rows, pose=pose, contacts=contacts):
             full = pose.copy()

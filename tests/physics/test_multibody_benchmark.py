@@ -18,6 +18,7 @@ from pipeline.ingest.product import read_product
 from pipeline.physics.geometry import RackGeometry
 from pipeline.physics.kinematics import Kinematics
 from pipeline.physics.multibody import MultibodyModel
+from pipeline.physics.multibody.contact import CHORD_FACET_MM
 from pipeline.physics.multibody.contact_lines import perfect_contact_lines
 
 PRODUCT = read_product(Path(__file__).parents[1] / "data" / "products" / "RP7-M20.toml")
@@ -81,3 +82,34 @@ def test_a_whole_overlap_ratio_removes_the_yoke_ripple_but_not_the_roll():
     yoke, roll = _ptp(_perfect(points=64, face_width_mm=width))
     assert yoke < 0.1 / 3                                   # the benchmark's 0.1 µm, met
     assert roll > 1e-4 * 10                                 # the benchmark's 1e-4 deg, not met
+
+
+def test_read_per_node_on_fine_facets_the_benchmark_is_met_and_the_mesh_turns_stiff():
+    # K per node on 0.15 mm facets (RecurDyn's reading, the chord facet): the flank is 147 times
+    # stiffer, the ripple 147 times smaller, under the benchmark's 0.1 µm and 1e-4 deg.
+    facet = CHORD_FACET_MM
+    assert MultibodyModel(PRODUCT, facet_size_mm=facet).flank_stiffness_N_per_mm == pytest.approx(
+        K_SEED * PRODUCT.rack.face_width_mm / facet)
+    kin = Kinematics(S * 0, S, np.ones(S.size, int), S * 360 / PRODUCT.travel_per_rev_mm)
+    yoke, roll = _ptp(MultibodyModel(PRODUCT, facet_size_mm=facet).predict(RackGeometry.perfect(PRODUCT), kin))
+    assert yoke < 0.1 / 10 and roll < 1e-4 / 3
+    stiffer = K_SEED * PRODUCT.rack.face_width_mm / facet
+    assert (yoke, roll) == pytest.approx(_ptp(_perfect(points=64, stiffness=stiffer)))
+
+
+def test_on_fine_facets_the_rocking_roll_needs_more_points_than_the_default():
+    # What stops the per-node reading from being the default (docs/models.md): a raised space
+    # rocks the stiff rack in a step a few hundredths of a millimetre wide, whose place moves
+    # with the strips; 64 -> 128 points moves the roll signature by far more than 2 % of its peak.
+    rack = RackGeometry.perfect(PRODUCT)
+    values = rack.overball_dev_mm.copy()
+    values[12] = 0.005
+    raised = rack.with_changes(overball_dev_mm=values)
+    s = np.arange(rack.position_mm[12] - 2 * P_T, rack.position_mm[12] + 2 * P_T, 0.05)
+    kin = Kinematics(s * 0, s, np.ones(s.size, int), s * 360 / PRODUCT.travel_per_rev_mm)
+    signature = {}
+    for points in (64, 128):
+        model = MultibodyModel(PRODUCT, points=points, facet_size_mm=CHORD_FACET_MM)
+        signature[points] = model.predict(raised, kin).rack_roll_deg - model.predict(rack, kin).rack_roll_deg
+    change = np.abs(signature[64] - signature[128]).max() / np.abs(signature[128]).max()
+    assert change > 0.1

@@ -10,9 +10,11 @@ lies δ = n·P - R_y(φ) n · (p + (0, s, w)) deep inside the rack material.
 
 Each contact point stands for one face-width strip of one flank; it is the
 deepest point of the strip's profile line (pinion_surface.contact_roll), so
-δ is the strip's penetration and the strip carries K · share · δ^a with
+δ is the strip's penetration and the strip carries K_flank · share · δ^a with
 share its part of the face width: a flank pressed evenly along its whole
-face carries K δ^a whatever the number of strips.
+face carries K_flank δ^a whatever the number of strips. K_flank is the seed's
+K (one node per flank) unless K is read per node of facets of a given size
+(:func:`flank_stiffness`).
 
 Quasi-static and frictionless: the contact damping C of the seed's law
 vanishes with δ̇ at the bench's 5-10 mm/s, and friction is applied to the
@@ -27,10 +29,22 @@ from pipeline.physics.multibody.pinion_surface import PinionFlanks, contact_roll
 
 #: Seed Table 2: rack-pinion contact stiffness, N/mm.
 RACK_PINION_STIFFNESS_N_PER_MM = 3.45e6
+#: A facet size (mm) for reading K per node, as RecurDyn applies it: the coarsest flat facet
+#: that follows RP7-M20's involute at its pitch circle (radius of curvature 2.92 mm) within
+#: 1 µm (chord height h²/8ρ). The seed's Table 3 leaves its facets blank; not the default
+#: (docs/models.md, "Seed benchmark: the perfect rack").
+CHORD_FACET_MM = 0.15
 #: Past the tip by more than this roll parameter (rad) a tooth section is out
 #: of reach: its tip has left the plane by 0.3 mm, and the infinite plane
 #: must not catch teeth far from the mesh.
 REACH_ROLL = 0.3
+
+
+def flank_stiffness(stiffness, face_width_mm, facet_size_mm=None):
+    """K_flank of one flank pressed evenly along its whole face (N/mm^a): the seed's K itself
+    (facet_size_mm None, one node per flank), or K per node times the nodes across the face,
+    face width / facet size (seed §4.1-4.2)."""
+    return stiffness if facet_size_mm is None else stiffness * face_width_mm / facet_size_mm
 
 
 def rolled_normal(normal_x, normal_z, roll_rad=None, cos_sin=None):

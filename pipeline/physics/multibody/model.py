@@ -20,7 +20,7 @@ from pipeline.physics.geometry import RackGeometry
 from pipeline.physics.interpolate import along_stroke
 from pipeline.physics.kinematics import Kinematics
 from pipeline.physics.multibody.channels import drive_force_N, flank_friction_mu
-from pipeline.physics.multibody.contact import RACK_PINION_STIFFNESS_N_PER_MM
+from pipeline.physics.multibody.contact import RACK_PINION_STIFFNESS_N_PER_MM, flank_stiffness
 from pipeline.physics.multibody.equilibrium import (FREE, ROLL, S, THETA, W, balance, contact_set, contact_state,
                                                     flank_forces, spaces_in_reach)
 from pipeline.physics.multibody.pinion_surface import PinionFlanks, pinion_flanks
@@ -83,9 +83,12 @@ class MultibodyModel:
     points: contact points per flank across the face width, the
     discretisation (each carries its share of K; 64 keeps the channels within
     2 % of the converged ones, docs/models.md). exponent: a of K δ^a.
-    stiffness_N_per_mm: K of one flank pressed evenly along its whole face
-    width (seed Table 2). tip_diameter_mm, form_diameter_mm: the pinion's
-    active profile (:func:`pinion_flanks` has the defaults). mesh_mu_flank:
+    stiffness_N_per_mm: the seed's K (Table 2), by default that of one flank
+    pressed evenly along its whole face width b; facet_size_mm h reads K per
+    node instead, as RecurDyn applies it, so the flank is K b / h stiff
+    (:attr:`flank_stiffness_N_per_mm`; docs/models.md, "Seed benchmark").
+    tip_diameter_mm, form_diameter_mm: the pinion's active profile
+    (:func:`pinion_flanks` has the defaults). mesh_mu_flank:
     Coulomb coefficient on the flank normal forces; None converts the
     product's mesh_mu (:func:`flank_friction_mu`). tolerance: equilibrium
     residual, relative to the preload (N) and preload · r_p (N·mm).
@@ -93,17 +96,23 @@ class MultibodyModel:
 
     def __init__(self, product: Product, points: int = 64, exponent: float = 1.0,
                  stiffness_N_per_mm: float = RACK_PINION_STIFFNESS_N_PER_MM,
+                 facet_size_mm: float | None = None,
                  tip_diameter_mm: float | None = None, form_diameter_mm: float | None = None,
                  mesh_mu_flank: float | None = None, tolerance: float = 1e-6, max_iterations: int = 40):
         self.product = product
         self.points = points
         self.exponent = exponent
         self.stiffness_N_per_mm = stiffness_N_per_mm
+        self.facet_size_mm = facet_size_mm
         self.tip_diameter_mm = tip_diameter_mm
         self.form_diameter_mm = form_diameter_mm
         self.mesh_mu_flank = mesh_mu_flank
         self.tolerance = tolerance
         self.max_iterations = max_iterations
+
+    @property
+    def flank_stiffness_N_per_mm(self) -> float:
+        return flank_stiffness(self.stiffness_N_per_mm, self.product.rack.face_width_mm, self.facet_size_mm)
 
     def flanks(self) -> PinionFlanks:
         return pinion_flanks(self.product, self.points, self.tip_diameter_mm, self.form_diameter_mm)
@@ -148,7 +157,7 @@ class MultibodyModel:
         reference = y.size // 2
         start = start_poses(self, planes, flanks, rack, np.where(inside, s_nominal, y[reference]),
                             reference, drive)
-        contacts = contact_set(planes, flanks, start, reference, self.stiffness_N_per_mm)
+        contacts = contact_set(planes, flanks, start, reference, self.flank_stiffness_N_per_mm)
         usable = inside & _reach_is_measured(planes, flanks, start[:, S])
         free = FREE[drive]
         yoke = self.product.yoke
@@ -204,7 +213,7 @@ def start_poses(model: MultibodyModel, planes: FlankPlanes, flanks: PinionFlanks
 
     w: the analytical model's yoke travel (seed eq. 16, rigid) less the mesh's
     own compression under the preload (both sides, each a flank of stiffness
-    K along the whole face: F = 2 K sin²α w); no roll; θ and s where the
+    K_flank along the whole face: F = 2 K_flank sin²α w); no roll; θ and s where the
     accumulated pitch has moved the space under the pinion (the rack drive
     turns the pinion back to meet it, the pinion drive slides the rack on).
     """
@@ -212,7 +221,7 @@ def start_poses(model: MultibodyModel, planes: FlankPlanes, flanks: PinionFlanks
     y = planes.position_mm
     cdv_um = along_stroke(y, per_space_values(product, rack).cdv_total_um, s_nominal)
     sin_a = math.sin(math.radians(product.rack.normal_pressure_angle_deg))
-    squeeze = product.yoke.preload_N / (2.0 * model.stiffness_N_per_mm * sin_a ** 2)
+    squeeze = product.yoke.preload_N / (2.0 * model.flank_stiffness_N_per_mm * sin_a ** 2)
     shift = np.nan_to_num(np.interp(s_nominal, y, planes.centre_mm - y))
     start = np.zeros((s_nominal.size, 4))
     start[:, W] = np.nan_to_num(cdv_um) / _UM_PER_MM - 1.2 * squeeze
