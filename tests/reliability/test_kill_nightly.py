@@ -30,8 +30,9 @@ pytestmark = pytest.mark.slow
 
 N_SETS = 8
 #: Where to kill: the stage, and how much of it must be visibly done first (fraction of predictions; ingest: its first samples written).
-#: Files are archived a batch (16) at a time, so archived files say too late where ingest is.
-KILL_POINTS = (("ingest", None), ("compute", 0.2), ("compute", 0.7), ("quality", 1.0))
+#: Files are archived a batch (16) at a time, so archived files say too late where ingest is. Prediction
+#: files come a few ms apart (no fsync each): after 70 % of them the rest were written within the kill's delay.
+KILL_POINTS = (("ingest", None), ("compute", 0.2), ("compute", 0.4), ("quality", 1.0))
 
 
 def cli(*args: str) -> list[str]:
