@@ -22,6 +22,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from functools import cache
+from itertools import islice
 
 from threadpoolctl import threadpool_limits
 
@@ -109,6 +110,20 @@ def process_pool(workers: int, preload: Iterable[str]) -> ProcessPoolExecutor:
     context.set_forkserver_preload(list(preload))
     initializer, initargs = exit_with_this_process()
     return ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=initializer, initargs=initargs)
+
+
+def windowed_map(pool, fn: Callable, items: Iterable, window: int, chunksize: int = 1) -> Iterator:
+    """``pool.map(fn, items)`` in order, submitted ``window`` items at a time, the next window
+    before the current one is taken: ``Executor.map`` submits every item at once, so a consumer
+    slower than the workers (ingest's one database writer) would hold every result until the
+    end, 12 kB a file (879 MB for a 20,000-gear-set night); here at most two windows."""
+    items = iter(items)
+    current = pool.map(fn, list(islice(items, window)), chunksize=chunksize)
+    while ahead := list(islice(items, window)):
+        following = pool.map(fn, ahead, chunksize=chunksize)
+        yield from current
+        current = following
+    yield from current
 
 
 def worker_count(workers: int | None, tasks: int, pool_from: int, dask: str | None) -> int:

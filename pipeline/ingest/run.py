@@ -46,7 +46,7 @@ from pipeline.ingest.faults import storage_fault
 from pipeline.ingest.filing import Destinations, destination, move, settle_waiting
 from pipeline.ingest.inbox import InboxItem, scan, sha256_of
 from pipeline.ingest.product import read_product
-from pipeline.parallel import process_pool
+from pipeline.parallel import process_pool, windowed_map
 
 __all__ = ["BATCH", "Destinations", "EXIT_QUARANTINED", "IngestSummary", "ingest_inbox"]
 
@@ -61,6 +61,9 @@ _POOL_FROM = 16
 #: Files per durability barrier: one sync of the series store instead of two fsyncs per file
 #: (8 ms a file on the development VM); small enough that a crash redoes little.
 BATCH = 16
+#: Files handed to the workers at a time (pipeline.parallel.windowed_map): enough to keep them
+#: busy across a window's end, few enough that their results never pile up in this process.
+WINDOW = 64 * BATCH
 
 #: Transactions of one file tried this often when another ingester inserted the same key first.
 _ATTEMPTS = 3
@@ -114,7 +117,7 @@ def ingest_inbox(inbox: Path, sessions: sessionmaker[Session], series: SeriesSto
             todo.append((item, sha))
     prepare = partial(_prepare, series_root=series.root, keymap=keymap)
     with _executor(workers, len(todo)) as pool:
-        results = zip(todo, pool.map(prepare, todo, chunksize=2))
+        results = zip(todo, windowed_map(pool, prepare, todo, WINDOW, chunksize=2))
         while batch := list(islice(results, BATCH)):
             for item, outcome, error in _ingest_batch(batch, inbox, sessions, series, dest):
                 _report(summary, item, outcome, error, on_file)
