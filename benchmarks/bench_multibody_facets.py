@@ -43,20 +43,30 @@ def _kin(s):
 def _one(field, space, value):
     values = getattr(PERFECT, field).copy()
     values[space - 1] = value
-    return PERFECT.with_changes(**{field: values}), space
+    return PERFECT.with_changes(**{field: values})
 
 
-SINGLE = {"helix": _one("helix_r_deg", 7, 26.02), "pitch": _one("pitch_um", 10, 8.0),
-          "overball": _one("overball_dev_mm", 13, 0.005)}
+#: name -> (rack, first and last space whose neighbourhood holds the signature), as the tests have them.
+SINGLE = {"helix": (_one("helix_r_deg", 7, 26.02), 7, 7), "pitch": (_one("pitch_um", 10, 8.0), 9, 10),
+          "overball": (_one("overball_dev_mm", 13, 0.005), 13, 13)}
+
+
+def _window(name):
+    """Rack positions within two pitches of the error's spaces, 0.05 mm apart."""
+    _, first, last = SINGLE[name]
+    return _kin(np.arange(PERFECT.position_mm[first - 1] - 2 * P_T, PERFECT.position_mm[last - 1] + 2 * P_T, 0.05))
+
+
+def _peak(values):
+    return values[np.argmax(np.abs(values))]
 
 
 def signatures(facet, points):
     """Yoke (µm) and roll (deg) signatures of the single-error racks, over ±2 pitches."""
     model = MultibodyModel(PRODUCT, points=points, facet_size_mm=facet)
     out = {}
-    for name, (rack, space) in SINGLE.items():
-        y = PERFECT.position_mm[space - 1]
-        kin = _kin(np.arange(y - 2 * P_T - 3.5, y + 2 * P_T, 0.05))
+    for name, (rack, _, _) in SINGLE.items():
+        kin = _window(name)
         a, b = model.predict(rack, kin), model.predict(PERFECT, kin)
         out[name] = (a.yoke_position_um - b.yoke_position_um, a.rack_roll_deg - b.rack_roll_deg)
     return out
@@ -81,17 +91,11 @@ def main() -> None:
         facet_arg = None if math.isclose(facet, PRODUCT.rack.face_width_mm) else facet
         model = MultibodyModel(PRODUCT, facet_size_mm=facet_arg)
         ripple = model.predict(PERFECT, _kin(s))
-        helix_rack, space = SINGLE["helix"]
-        y = PERFECT.position_mm[space - 1]
-        kin = _kin(np.arange(y - 2 * P_T, y + 2 * P_T, 0.05))
+        helix_rack, kin = SINGLE["helix"][0], _window("helix")
         mb = [model.predict(r, kin) for r in (helix_rack, PERFECT)]
         an = analytical.predict(helix_rack, kin)
-
-        def peak(v):
-            return v[np.argmax(np.abs(v))]
-
-        lead = (peak(mb[0].yoke_position_um - mb[1].yoke_position_um) / peak(an.yoke_position_um),
-                peak(mb[0].rack_roll_deg - mb[1].rack_roll_deg) / peak(an.rack_roll_deg))
+        lead = (_peak(mb[0].yoke_position_um - mb[1].yoke_position_um) / _peak(an.yoke_position_um),
+                _peak(mb[0].rack_roll_deg - mb[1].rack_roll_deg) / _peak(an.rack_roll_deg))
         sig = {n: signatures(facet_arg, n) for n in (64, 128, 256)}
         changes = worst_change(sig[64], sig[128]), worst_change(sig[128], sig[256])
         cost = [best_time(lambda n=n: MultibodyModel(PRODUCT, points=n, facet_size_mm=facet_arg).predict(rack, run),

@@ -31,10 +31,14 @@ def _with_face_width(width_mm):
     return PRODUCT.model_copy(update={"rack": PRODUCT.rack.model_copy(update={"face_width_mm": width_mm})})
 
 
+def _kin(s, product=PRODUCT):
+    return Kinematics(s * 0, s, np.ones(s.size, int), s * 360 / product.travel_per_rev_mm)
+
+
 @lru_cache(maxsize=None)
 def _perfect(points=256, stiffness=K_SEED, tolerance=1e-6, face_width_mm=None):
     product = PRODUCT if face_width_mm is None else _with_face_width(face_width_mm)
-    kin = Kinematics(S * 0, S, np.ones(S.size, int), S * 360 / product.travel_per_rev_mm)
+    kin = _kin(S, product)
     model = MultibodyModel(product, points=points, stiffness_N_per_mm=stiffness, tolerance=tolerance)
     return model.predict(RackGeometry.perfect(product), kin)
 
@@ -90,8 +94,7 @@ def test_read_per_node_on_fine_facets_the_benchmark_is_met_and_the_mesh_turns_st
     facet = CHORD_FACET_MM
     assert MultibodyModel(PRODUCT, facet_size_mm=facet).flank_stiffness_N_per_mm == pytest.approx(
         K_SEED * PRODUCT.rack.face_width_mm / facet)
-    kin = Kinematics(S * 0, S, np.ones(S.size, int), S * 360 / PRODUCT.travel_per_rev_mm)
-    yoke, roll = _ptp(MultibodyModel(PRODUCT, facet_size_mm=facet).predict(RackGeometry.perfect(PRODUCT), kin))
+    yoke, roll = _ptp(MultibodyModel(PRODUCT, facet_size_mm=facet).predict(RackGeometry.perfect(PRODUCT), _kin(S)))
     assert yoke < 0.1 / 10 and roll < 1e-4 / 3
     stiffer = K_SEED * PRODUCT.rack.face_width_mm / facet
     assert (yoke, roll) == pytest.approx(_ptp(_perfect(points=64, stiffness=stiffer)))
@@ -105,8 +108,7 @@ def test_on_fine_facets_the_rocking_roll_needs_more_points_than_the_default():
     values = rack.overball_dev_mm.copy()
     values[12] = 0.005
     raised = rack.with_changes(overball_dev_mm=values)
-    s = np.arange(rack.position_mm[12] - 2 * P_T, rack.position_mm[12] + 2 * P_T, 0.05)
-    kin = Kinematics(s * 0, s, np.ones(s.size, int), s * 360 / PRODUCT.travel_per_rev_mm)
+    kin = _kin(np.arange(rack.position_mm[12] - 2 * P_T, rack.position_mm[12] + 2 * P_T, 0.05))
     signature = {}
     for points in (64, 128):
         model = MultibodyModel(PRODUCT, points=points, facet_size_mm=CHORD_FACET_MM)
