@@ -3,8 +3,10 @@
     python benchmarks/bench_multibody.py [--repeat N]
 
 One rack-drive run of RP7-M20 (both strokes, ±75 mm, 0.1 mm steps: 3000
-samples) on one core, against the 1 s target; then how the cost grows with
-the points per flank and with the number of rack positions, and what the
+samples) on one core, against the 1 s target, in the default reading of K (per
+node of chord facets) and in the one-node-per-flank reading; then how the cost
+grows with the Gauss nodes per loaded interval and with the number of rack
+positions, and what the
 alternative of one warm-started Newton per position would cost. The rack
 carries the CMM scatter of a production rack (helix σ 0.008°, pressure angle
 σ 0.033°, single pitch σ 2.6 µm, over-ball σ 2.7 µm), so Newton meets real
@@ -30,6 +32,7 @@ from pipeline.ingest.product import read_product  # noqa: E402
 from pipeline.physics.geometry import RackGeometry  # noqa: E402
 from pipeline.physics.kinematics import Kinematics  # noqa: E402
 from pipeline.physics.multibody import MultibodyModel  # noqa: E402
+from pipeline.physics.multibody.contact import CHORD_FACET_MM  # noqa: E402
 from pipeline.physics.multibody.equilibrium import FREE, balance, contact_set, contact_state  # noqa: E402
 from pipeline.physics.multibody.model import _STEP_CAP, start_poses  # noqa: E402
 from pipeline.physics.multibody.rack_flanks import rack_flank_planes  # noqa: E402
@@ -83,8 +86,9 @@ def per_position_newton(model: MultibodyModel, rack: RackGeometry, s: np.ndarray
         def evaluate(q, rows, pose=pose, contacts=contacts):
             full = pose.copy()
             full[:, free] = q
-            state = contact_state(contacts, flanks, full, model.exponent)
-            return balance(contacts, state, full, free, yoke.preload_N, yoke.spring_rate_N_per_mm)
+            state = contact_state(contacts, flanks, full, model.exponent, model.nodes)
+            return (*balance(contacts, state, full, free, yoke.preload_N, yoke.spring_rate_N_per_mm),
+                    model._potential(state, full))
 
         solved = newton(evaluate, pose[:, free], scale, _STEP_CAP[list(free)], model.tolerance)
         previous = solved.solution[0]
@@ -102,21 +106,25 @@ def main() -> None:
     model = MultibodyModel(product)
 
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (other work slows every figure)")
-    run = model.solve(rack, kin)
-    cpu, wall = best_time(lambda: model.predict(rack, kin), args.repeat)
     positions = np.unique(kin.rack_position_mm).size
-    print(f"one rack-drive run: {kin.time_s.size} samples ({positions} positions), {model.points} points per flank")
-    print(f"  CPU time {cpu:.3f} s = {cpu / TARGET_S:.2f} x the {TARGET_S:.0f} s target (wall {wall:.3f} s); "
-          f"Newton iterations median {np.median(run.iterations):.0f}, max {run.iterations.max()}, "
-          f"converged {run.converged.mean():.0%}")
+    for label, facet in (("K per node of chord facets (default)", CHORD_FACET_MM), ("K per whole flank", None)):
+        m = MultibodyModel(product, facet_size_mm=facet)
+        run = m.solve(rack, kin)
+        cpu, wall = best_time(lambda: m.predict(rack, kin), args.repeat)
+        print(f"one rack-drive run, {label}: {kin.time_s.size} samples ({positions} positions), "
+              f"{m.nodes} nodes per loaded interval")
+        print(f"  CPU time {cpu:.3f} s = {cpu / TARGET_S:.2f} x the {TARGET_S:.0f} s target (wall {wall:.3f} s); "
+              f"Newton iterations median {np.median(run.iterations):.0f}, max {run.iterations.max()}, "
+              f"converged {run.converged.mean():.0%}")
+    cpu, _ = best_time(lambda: model.predict(rack, kin), args.repeat)
 
-    print("cost against points per flank (0.1 mm steps), CPU s:")
-    for points in (16, 32, 64, 128, 256):
-        m = MultibodyModel(product, points=points)
+    print("cost against Gauss nodes per loaded interval (0.1 mm steps), CPU s:")
+    for nodes in (2, 4, 8, 16):
+        m = MultibodyModel(product, nodes=nodes)
         tp, _ = best_time(lambda: m.predict(rack, kin), max(1, args.repeat // 2))
-        print(f"  {points:4d} points: {tp:.3f} s, {tp / positions * 1e6:6.1f} µs per position")
+        print(f"  {nodes:4d} nodes: {tp:.3f} s, {tp / positions * 1e6:6.1f} µs per position")
 
-    print("cost against rack positions (64 points; both strokes share each position), CPU s:")
+    print("cost against rack positions (4 nodes; both strokes share each position), CPU s:")
     for step in (0.4, 0.2, 0.1, 0.05, 0.025):
         k = Kinematics.rack_drive(product, stroke_mm=75.0, speed_mm_s=step * 100.0, rate_hz=100.0)
         n_pos = np.unique(k.rack_position_mm).size

@@ -3,13 +3,15 @@
 
     python benchmarks/bench_multibody_facets.py [--facets 22,1,0.5,0.15]
 
-For each facet size (22 mm, RP7-M20's face width, is one node per flank: the default) it
-prints what the issue's three multibody limits see at once: the perfect rack's yoke and
-roll ripple (limits 0.1 µm and 1e-4 deg peak-to-peak, one mesh cycle), the lead error's
-yoke and roll against eq. 16 (HELIX_R_07 = 26.02°, limit ±20 %), the largest change of
-the single-error signatures (helix, pitch, over-ball; yoke and roll, relative to their
-peak) from 64 to 128 points per flank and from 128 to 256 (limit 2 %), and the CPU time
-of one rack-drive run with a production rack at 64, 128 and 256 points (limit 1 s on one core). The single-error racks are those of tests/physics/test_multibody.py.
+For each facet size (22 mm, RP7-M20's face width, is one node per flank; 0.15 mm, the chord
+facet, is the default) it prints what the issue's multibody limits see at once: the perfect
+rack's yoke and roll ripple (limits 0.1 µm and 1e-4 deg peak-to-peak, one mesh cycle), the
+lead error's yoke and roll against eq. 16 (HELIX_R_07 = 26.02°, limit ±20 %), the largest
+change of the single-error signatures (helix, pitch, over-ball; yoke and roll, relative to
+their peak) from 2 to 4 Gauss nodes per loaded interval and from 4 to 8 (limit 2 %: the face
+itself is not sampled, flank_line), and the CPU time of one rack-drive run with a
+production rack at 2, 4 and 8 nodes (limit 1 s on one core). The single-error racks are
+those of tests/physics/test_multibody.py.
 """
 
 from __future__ import annotations
@@ -61,9 +63,9 @@ def _peak(values):
     return values[np.argmax(np.abs(values))]
 
 
-def signatures(facet, points):
+def signatures(facet, nodes):
     """Yoke (µm) and roll (deg) signatures of the single-error racks, over ±2 pitches."""
-    model = MultibodyModel(PRODUCT, points=points, facet_size_mm=facet)
+    model = MultibodyModel(PRODUCT, nodes=nodes, facet_size_mm=facet)
     out = {}
     for name, (rack, _, _) in SINGLE.items():
         kin = _window(name)
@@ -86,7 +88,7 @@ def main() -> None:
     rack, run = production_rack(PRODUCT), Kinematics.rack_drive(PRODUCT, stroke_mm=75.0, speed_mm_s=10.0,
                                                                 rate_hz=100.0)
     print("facet mm | flank K / seed K | ripple yoke um, roll deg | lead yoke, roll / eq.16 | "
-          "change 64->128, 128->256 | CPU s per run at 64, 128, 256 points")
+          "change 2->4, 4->8 nodes | CPU s per run at 2, 4, 8 nodes")
     for facet in (float(f) for f in args.facets.split(",")):
         facet_arg = None if math.isclose(facet, PRODUCT.rack.face_width_mm) else facet
         model = MultibodyModel(PRODUCT, facet_size_mm=facet_arg)
@@ -96,13 +98,13 @@ def main() -> None:
         an = analytical.predict(helix_rack, kin)
         lead = (_peak(mb[0].yoke_position_um - mb[1].yoke_position_um) / _peak(an.yoke_position_um),
                 _peak(mb[0].rack_roll_deg - mb[1].rack_roll_deg) / _peak(an.rack_roll_deg))
-        sig = {n: signatures(facet_arg, n) for n in (64, 128, 256)}
-        changes = worst_change(sig[64], sig[128]), worst_change(sig[128], sig[256])
-        cost = [best_time(lambda n=n: MultibodyModel(PRODUCT, points=n, facet_size_mm=facet_arg).predict(rack, run),
-                          1)[0] for n in (64, 128, 256)]
+        sig = {n: signatures(facet_arg, n) for n in (2, 4, 8)}
+        changes = worst_change(sig[2], sig[4]), worst_change(sig[4], sig[8])
+        cost = [best_time(lambda n=n: MultibodyModel(PRODUCT, nodes=n, facet_size_mm=facet_arg).predict(rack, run),
+                          1)[0] for n in (2, 4, 8)]
         print(f"{facet:8.2f} | {model.flank_stiffness_N_per_mm / model.stiffness_N_per_mm:16.0f} | "
               f"{np.ptp(ripple.yoke_position_um):.4f}, {np.ptp(ripple.rack_roll_deg):.2e} | "
-              f"{lead[0]:.2f}, {lead[1]:.2f} | {100 * changes[0]:.1f} %, {100 * changes[1]:.1f} % | "
+              f"{lead[0]:.2f}, {lead[1]:.2f} | {100 * changes[0]:.3f} %, {100 * changes[1]:.4f} % | "
               + ", ".join(f"{c:.2f}" for c in cost) + f" (target {TARGET_S:.0f} s)", flush=True)
 
 

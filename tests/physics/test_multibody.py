@@ -19,6 +19,7 @@ from pipeline.physics.analytical import AnalyticalModel
 from pipeline.physics.geometry import RackGeometry
 from pipeline.physics.kinematics import Kinematics
 from pipeline.physics.multibody import MultibodyModel, MultibodyResult
+from pipeline.physics.multibody.contact import CHORD_FACET_MM
 from pipeline.physics.prediction import Prediction
 from pipeline.physics.roll import BENCH_ROLL_PER_BODY_ROLL
 
@@ -27,6 +28,9 @@ PERFECT = RackGeometry.perfect(PRODUCT)
 Y = PERFECT.position_mm
 P_T = PRODUCT.transverse_pitch_mm
 K_SEED = 3.45e6                                            # N/mm, seed Table 2
+#: The seed's K read as that of one whole flank (the compliant mesh of docs/models.md);
+#: the default reads it per node of chord facets.
+PER_FLANK = None
 ANALYTICAL = AnalyticalModel(PRODUCT)
 
 
@@ -62,9 +66,9 @@ def _peak(values):
 
 
 @lru_cache(maxsize=None)
-def _signature(name, stiffness=K_SEED, points=64):
+def _signature(name, stiffness=K_SEED, facet=PER_FLANK):
     """Peak yoke (µm) and roll (deg) signatures: (multibody yoke, roll), (analytical yoke, roll)."""
-    model = MultibodyModel(PRODUCT, points=points, stiffness_N_per_mm=stiffness)
+    model = MultibodyModel(PRODUCT, stiffness_N_per_mm=stiffness, facet_size_mm=facet)
     kin = _kin(_window(name))
     mb, ref = model.predict(RACKS[name][0], kin), model.predict(PERFECT, kin)
     an = ANALYTICAL.predict(RACKS[name][0], kin)
@@ -73,8 +77,9 @@ def _signature(name, stiffness=K_SEED, points=64):
 
 
 @lru_cache(maxsize=None)
-def _perfect_run(stiffness=K_SEED):
-    return MultibodyModel(PRODUCT, stiffness_N_per_mm=stiffness).solve(PERFECT, _kin(np.arange(-20, 20, 0.05)))
+def _perfect_run(stiffness=K_SEED, facet=CHORD_FACET_MM):
+    return MultibodyModel(PRODUCT, stiffness_N_per_mm=stiffness, facet_size_mm=facet).solve(
+        PERFECT, _kin(np.arange(-20, 20, 0.05)))
 
 
 def test_predict_returns_the_bench_channels_and_solve_the_extras():
@@ -90,48 +95,53 @@ def test_predict_returns_the_bench_channels_and_solve_the_extras():
     assert np.array_equal(pred.rack_roll_deg, result.prediction.rack_roll_deg)
 
 
-def test_seed_benchmark_perfect_mesh_varies_only_by_its_compliance():
-    """Seed §4.4: the perfect rack and pinion give negligible centre-distance variation and roll.
+def test_seed_benchmark_the_perfect_mesh_gives_negligible_yoke_travel_and_roll():
+    """Seed §4.4: the perfect rack and pinion give negligible centre-distance variation and roll,
+    read as < 0.1 µm and < 1e-4 deg peak-to-peak. With K read per node of chord facets (the
+    default) the mesh is stiff and both are far below: the involute helicoid and the rack
+    planes are conjugate, and the mesh is compressed by hundredths of a micrometre."""
+    run = _perfect_run()
+    assert np.ptp(run.prediction.yoke_position_um) < 0.1 / 10
+    assert np.ptp(run.prediction.rack_roll_deg) < 1e-4 / 5
+    assert -0.02 < run.prediction.yoke_position_um.mean() < 0.0
 
-    In a stiff mesh both vanish below the benchmark's 0.1 µm and 1e-4 deg
-    peak-to-peak: the involute helicoid and the rack planes are conjugate. At
-    the seed's K what remains is the mesh-stiffness variation of a helical
-    mesh whose contact lines come and go (ε_α 0.80, ε_β 1.54): it falls as
-    1/K, and stays under the bench's yoke noise (0.4 µm) and 2e-3 deg.
-    """
-    stiff = _perfect_run(K_SEED * 1000)
-    assert np.ptp(stiff.prediction.yoke_position_um) < 0.1 / 10
-    assert np.ptp(stiff.prediction.rack_roll_deg) < 1e-4 / 10
-    seed, doubled = _perfect_run(K_SEED), _perfect_run(2 * K_SEED)
+
+def test_read_as_one_node_per_flank_the_perfect_mesh_varies_by_its_compliance():
+    """The seed's K as the stiffness of one whole flank: what remains is the mesh-stiffness
+    variation of a helical mesh whose contact lines come and go (ε_α 0.80, ε_β 1.54), which
+    falls as 1/K and stays under the bench's yoke noise (0.4 µm) and 2e-3 deg, but not under
+    the benchmark's limits (docs/models.md, "Seed benchmark")."""
+    seed, doubled = _perfect_run(K_SEED, PER_FLANK), _perfect_run(2 * K_SEED, PER_FLANK)
     for channel in ("yoke_position_um", "rack_roll_deg"):
         pp, pp2 = (np.ptp(getattr(r.prediction, channel)) for r in (seed, doubled))
         assert 0.4 < pp2 / pp < 0.65                     # ~1/K: the contact-line ends also move with K
-    assert np.ptp(seed.prediction.yoke_position_um) < 0.4
-    assert np.ptp(seed.prediction.rack_roll_deg) < 2e-3
+    assert 0.1 < np.ptp(seed.prediction.yoke_position_um) < 0.4
+    assert 1e-4 < np.ptp(seed.prediction.rack_roll_deg) < 2e-3
     # The mesh's mean compression under the preload: ~1.3 µm toward the pinion.
     assert -1.6 < seed.prediction.yoke_position_um.mean() < -1.0
 
 
 def test_single_errors_agree_with_the_analytical_model_in_a_stiff_mesh():
-    """With the contact 100x stiffer than the seed's, the multibody model reproduces seed eq. 15-16
-    in size (within 20 %) and in sign. The rack body turns by −φ (φ of eq. 4 turns the pinion's
-    cylinder in the rack frame); both models report roll in physics.md's reading of φ
+    """In the default stiff mesh (K per node of chord facets) the multibody model reproduces seed
+    eq. 15-16 in size (within 20 %) and in sign. The rack body turns by −φ (φ of eq. 4 turns the
+    pinion's cylinder in the rack frame); both models report roll in physics.md's reading of φ
     (roll.BENCH_ROLL_PER_BODY_ROLL, docs/models.md "Roll sign")."""
-    for name in ("helix", "pitch", "overball"):
-        (mb_yoke, mb_roll), (an_yoke, an_roll) = _signature(name, K_SEED * 100)
+    for name in ("helix", "pitch", "overball", "helix_production"):
+        (mb_yoke, mb_roll), (an_yoke, an_roll) = _signature(name, facet=CHORD_FACET_MM)
         assert np.sign(mb_yoke) == np.sign(an_yoke) == 1.0
         assert mb_yoke / an_yoke == pytest.approx(1.0, abs=0.2), name
-    (_, mb_roll), (_, an_roll) = _signature("helix", K_SEED * 100)
-    assert np.sign(mb_roll) == np.sign(an_roll)
-    assert abs(mb_roll / an_roll) == pytest.approx(1.0, abs=0.2)
+    for name in ("helix", "helix_production"):
+        (_, mb_roll), (_, an_roll) = _signature(name, facet=CHORD_FACET_MM)
+        assert np.sign(mb_roll) == np.sign(an_roll)
+        assert abs(mb_roll / an_roll) == pytest.approx(1.0, abs=0.2)
     # The transverse pitch misfit lifts by Δp / (2 tan α_t) = cos β of eq. 16's Δp / (2 tan α_n).
-    (mb_yoke, _), (an_yoke, _) = _signature("pitch", K_SEED * 100)
+    (mb_yoke, _), (an_yoke, _) = _signature("pitch", facet=CHORD_FACET_MM)
     assert mb_yoke / an_yoke == pytest.approx(math.cos(math.radians(26)), abs=0.02)
 
 
-def test_single_errors_at_the_seeds_stiffness():
-    """At the seed's K: pitch and over-ball within 20 % of the analytical yoke travel (their misfit
-    engages whole contact lines)."""
+def test_single_errors_in_the_compliant_mesh():
+    """With the seed's K per whole flank: pitch and over-ball within 20 % of the analytical yoke
+    travel (their misfit engages whole contact lines)."""
     for name in ("pitch", "overball"):
         (mb_yoke, _), (an_yoke, _) = _signature(name)
         assert np.sign(mb_yoke) == np.sign(an_yoke)
@@ -151,7 +161,7 @@ def test_a_lead_error_is_shared_by_the_compliant_mesh_as_the_preload_compression
     yoke, roll = _lead_ratios()
     assert yoke == pytest.approx(0.43, abs=0.03) and roll == pytest.approx(0.65, abs=0.04)
     doubled_error, doubled_k = _lead_ratios(name="helix_double"), _lead_ratios(2 * K_SEED)
-    assert doubled_error == pytest.approx(doubled_k, abs=0.01)
+    assert doubled_error == pytest.approx(doubled_k, abs=0.02)     # the yoke spring's rate aside
     assert yoke < doubled_k[0] < _lead_ratios(10 * K_SEED)[0]
     # Production-size errors (helix σ 0.008°) are misfits below the compression: no contact opens,
     # the response is linear and the multibody lift a constant third of eq. 16's lead term.
@@ -164,7 +174,7 @@ def test_at_the_space_centre_a_lead_error_is_shared_along_its_own_tooth_not_with
     # rack further, by holding it against the roll the lone space allows.
     rack, _, _ = RACKS["helix"]
     kin = _kin([Y[6] - 2.0, Y[6]])
-    model = MultibodyModel(PRODUCT)
+    model = MultibodyModel(PRODUCT, facet_size_mm=PER_FLANK)
 
     def alone(r):
         lowered = np.full(r.n_spaces, -0.05)
@@ -188,7 +198,7 @@ def test_the_rack_rolls_so_that_the_tight_face_end_gives_way():
     roll_r = _signature("helix")[0][1]
     assert roll_r / BENCH_ROLL_PER_BODY_ROLL > 0.0
     kin = _kin(_window("helix"))
-    model = MultibodyModel(PRODUCT)
+    model = MultibodyModel(PRODUCT, facet_size_mm=PER_FLANK)
     roll_l = model.predict(_one("helix_l_deg", 7, 26.02), kin).rack_roll_deg - model.predict(PERFECT, kin).rack_roll_deg
     assert _peak(roll_l) == pytest.approx(-roll_r, rel=0.02)
 
@@ -229,18 +239,21 @@ def test_an_accumulated_pitch_error_shows_as_a_transmission_error_step():
     assert np.median(before) - np.median(after) == pytest.approx(8.0, abs=0.5)
 
 
-def test_pinion_drive_is_the_same_equilibrium_with_the_roles_swapped():
+@pytest.mark.parametrize("facet", [PER_FLANK, CHORD_FACET_MM])
+def test_pinion_drive_is_the_same_equilibrium_with_the_roles_swapped(facet):
     rack = RACKS["helix"][0]
-    model = MultibodyModel(PRODUCT)
+    model = MultibodyModel(PRODUCT, facet_size_mm=facet)
     rack_drive = model.solve(rack, _kin(_window("helix", 0.2)))
     # Impose the pinion angles the rack drive found; the rack must slide back to its positions.
     s_nominal = Y[12] + np.radians(rack_drive.pinion_angle_deg) * model.flanks().pitch_radius_mm
     pinion_drive = model.solve(rack, _kin(s_nominal), drive="pinion_drive")
     assert pinion_drive.converged.all()
-    assert pinion_drive.rack_position_mm == pytest.approx(rack_drive.rack_position_mm, abs=1e-4)
-    assert pinion_drive.prediction.yoke_position_um == pytest.approx(rack_drive.prediction.yoke_position_um,
-                                                                     abs=0.02)
-    assert pinion_drive.prediction.rack_roll_deg == pytest.approx(rack_drive.prediction.rack_roll_deg, abs=5e-4)
+    same = ((np.abs(pinion_drive.rack_position_mm - rack_drive.rack_position_mm) < 1e-4)
+            & (np.abs(pinion_drive.prediction.yoke_position_um - rack_drive.prediction.yoke_position_um) < 0.02)
+            & (np.abs(pinion_drive.prediction.rack_roll_deg - rack_drive.prediction.rack_roll_deg) < 5e-4))
+    # A stiff mesh rocking on a lead error has two equilibria at a few positions (where its
+    # support changes diagonal); each drive starts nearer one of them (docs/models.md).
+    assert same.all() if facet is PER_FLANK else same.mean() > 0.97
     with pytest.raises(ValueError, match="drive"):
         model.solve(rack, _kin([0.0]), drive="yoke_drive")
 
@@ -260,11 +273,14 @@ def test_rack_force_carries_the_friction_chain_and_the_climb_against_the_yoke():
     physical = MultibodyModel(PRODUCT, mesh_mu_flank=0.08).predict(PERFECT, kin)
     assert np.median(np.abs(physical.rack_force_N)) == pytest.approx(299.5, abs=0.5)
     # Climbing a tight space compresses the yoke spring and the contacts: the drive load is
-    # the equilibrium potential's slope (envelope theorem), ~1 N here, zero over the whole climb.
+    # the equilibrium potential's slope (envelope theorem), zero over the whole climb, and the
+    # stiff mesh's climb is the spring's work, preload times the lift of the raised space.
     run = model.solve(RACKS["overball"][0], _kin(_window("overball", 0.005)))
     slope = np.gradient(run.potential_Nmm, run.rack_position_mm)
     assert run.mesh_drive_N[1:-1] == pytest.approx(slope[1:-1], abs=0.02 * np.abs(slope).max())
-    assert 0.5 < np.abs(run.mesh_drive_N).max() < 3.0
+    climb = np.trapezoid(np.maximum(run.mesh_drive_N, 0.0), run.rack_position_mm)
+    lift_mm = np.ptp(run.prediction.yoke_position_um) / 1000
+    assert climb == pytest.approx(PRODUCT.yoke.preload_N * lift_mm, rel=0.02)
     work = np.trapezoid(run.mesh_drive_N, run.rack_position_mm)
     assert abs(work) < 0.02 * np.trapezoid(np.abs(run.mesh_drive_N), run.rack_position_mm)
 
@@ -276,3 +292,26 @@ def test_no_prediction_outside_the_spaces_or_next_to_a_missing_value():
                                            _kin([-90.0, Y[0] + 20, -3.0, 0.0, 4.0, 90.0]))
     for values in pred.channels().values():
         assert np.isnan(values[[0, 2, 3, 4, 5]]).all() and np.isfinite(values[1])
+
+
+def _production_rack(seed):
+    """CMM scatter of a production rack (docs/performance.md, "Multibody model")."""
+    rng = np.random.default_rng(seed)
+    n = PERFECT.n_spaces
+    return PERFECT.with_changes(
+        helix_l_deg=26 + rng.normal(0, 0.008, n), helix_r_deg=26 + rng.normal(0, 0.008, n),
+        press_l_deg=20 + rng.normal(0, 0.033, n), press_r_deg=20 + rng.normal(0, 0.033, n),
+        pitch_um=np.r_[0.0, rng.normal(0, 2.6, n - 1)], overball_dev_mm=rng.normal(0, 0.0027, n))
+
+
+def test_newton_converges_everywhere_on_production_racks_because_of_its_line_search(monkeypatch):
+    """Where a stiff rack rocks on one patch, plain capped Newton overshoots into the contacts
+    it is about to close and cycles; the Armijo line search on the potential stops it."""
+    import pipeline.physics.multibody.solver as solver
+
+    kin = Kinematics.rack_drive(PRODUCT, stroke_mm=75.0, speed_mm_s=10.0, rate_hz=100.0)
+    racks = [_production_rack(seed) for seed in (0, 1)]
+    model = MultibodyModel(PRODUCT)
+    assert all(model.solve(rack, kin).converged.all() for rack in racks)
+    monkeypatch.setattr(solver, "SEARCH_FROM", 10 ** 6)
+    assert sum((~model.solve(rack, kin).converged).sum() for rack in racks) > 10

@@ -8,8 +8,9 @@ import pytest
 
 from pipeline.ingest.product import read_product
 from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.multibody.contact import strip_contact
-from pipeline.physics.multibody.equilibrium import ROLL, S, THETA, W, balance, contact_set, contact_state
+from pipeline.physics.multibody.contact import penetration_gradient, section_contact
+from pipeline.physics.multibody.equilibrium import ROLL, S, THETA, W, balance, contact_set, contact_state, flank_pose
+from pipeline.physics.multibody.flank_line import face_pieces
 from pipeline.physics.multibody.pinion_surface import flank_grid, pinion_flanks, undercut_roll
 from pipeline.physics.multibody.rack_flanks import accumulated_pitch_mm, flank_normal, rack_flank_planes
 
@@ -54,7 +55,7 @@ def test_planes_pass_through_the_seed_eq_3_points_and_take_the_deviations():
 
 
 def test_the_pinion_meets_the_rack_at_the_nominal_centre_distance_with_its_undercut_profile():
-    flanks = pinion_flanks(PRODUCT, 8)
+    flanks = pinion_flanks(PRODUCT)
     r_p = 7 * 2.0 / (2 * math.cos(r(26)))                  # 7.7882 mm, travel 2π r_p = 48.93 mm per rev
     assert flanks.pitch_radius_mm == pytest.approx(r_p)
     assert 2 * math.pi * r_p == pytest.approx(PRODUCT.travel_per_rev_mm)
@@ -67,24 +68,24 @@ def test_the_pinion_meets_the_rack_at_the_nominal_centre_distance_with_its_under
     # its base circle; a 40-tooth one is not undercut at all.
     assert 0.15 < flanks.roll_min < 0.25
     assert undercut_roll(38.0, 38.0 * math.cos(r(20)), math.pi / 80 + math.tan(r(20)) - r(20), r(20), 2.5) == 0.0
-    assert flanks.face_share.sum() == pytest.approx(1.0)
-    assert flanks.face_x_mm == pytest.approx((np.arange(8) + 0.5) * 22 / 8 - 11)
+    assert flanks.face_width_mm == PRODUCT.rack.face_width_mm
 
 
 def test_closed_form_contact_is_the_deepest_point_of_the_sampled_flank():
-    """The strip's contact point is the deepest of all helicoid points of its profile line."""
-    flanks = pinion_flanks(PRODUCT, 16)
+    """A station's contact point is the deepest of all helicoid points of its profile line."""
+    flanks = pinion_flanks(PRODUCT)
+    face_x = np.linspace(-10.5, 10.5, 16)
     rng = np.random.default_rng(4)
     for _ in range(20):
         side = rng.choice([-1.0, 1.0])
         theta = rng.uniform(-0.5, 0.5)
         normal = flank_normal(26 + rng.normal(0, 0.05), 20 + rng.normal(0, 0.2), side)
         offset = normal[1] * side * P_T / 4 + normal[2] * Z_PITCH
-        x, y, z = flank_grid(flanks, theta, 0, int(side), 4001)
+        x, y, z = flank_grid(flanks, theta, 0, int(side), 4001, face_x)
         sampled = (offset - normal[0] * x - normal[1] * y - normal[2] * z).max(axis=1)
-        chi = theta + flanks.lead_rad_per_mm * flanks.face_x_mm
-        closed, *_ = strip_contact(flanks, normal[0], normal[1], normal[2], offset, flanks.face_x_mm, chi,
-                                   side, 0.0, 0.0)
+        chi = theta + flanks.lead_rad_per_mm * face_x
+        closed, *_ = section_contact(flanks, normal[0], normal[1], normal[2], offset, face_x, chi,
+                                     side, 0.0, 0.0)
         # Sampling in roll parameter with Δu = 1.8e-4 leaves the deepest sample
         # at most r_b u Δu²/8 < 3e-8 mm short of the tangency.
         assert closed == pytest.approx(sampled, abs=5e-8)
@@ -92,7 +93,7 @@ def test_closed_form_contact_is_the_deepest_point_of_the_sampled_flank():
 
 
 def _poses(s, w=0.0, roll=0.0, theta_shift=0.0):
-    flanks = pinion_flanks(PRODUCT, 32)
+    flanks = pinion_flanks(PRODUCT)
     pose = np.zeros((s.size, 4))
     pose[:, W], pose[:, ROLL] = w, roll
     pose[:, THETA] = s / flanks.pitch_radius_mm + theta_shift   # tooth 0 centred in space 13 at s = 0
@@ -100,42 +101,63 @@ def _poses(s, w=0.0, roll=0.0, theta_shift=0.0):
     return flanks, pose
 
 
+def _stations(pieces, n=9):
+    """n stations spread over each piece (n_fl, 3, 2) -> (n_fl, 3, n)."""
+    return pieces[..., :1] + (pieces[..., 1:] - pieces[..., :1]) * np.linspace(0, 1, n)
+
+
 def test_the_rigid_perfect_mesh_touches_along_lines_without_interference():
     s = np.linspace(-20, 20, 401)
     flanks, pose = _poses(s)
     contacts = contact_set(rack_flank_planes(PRODUCT, PERFECT), flanks, pose, 12, 3.45e6)
-    state = contact_state(contacts, flanks, pose, 1.0)
-    live = contacts.stiffness > 0
-    delta = state.penetration_mm
-    assert delta.max() < 1e-12                             # conjugate: nothing penetrates
-    touching = np.bincount(contacts.row, np.abs(delta) < 1e-12, s.size)
+    at = flank_pose(contacts, pose)
+    pieces = face_pieces(flanks, at)
+    x = _stations(pieces)
+    delta = at.at(flanks, x.reshape(x.shape[0], -1))[0].reshape(x.shape)
+    length = pieces[..., 1] - pieces[..., 0]
+    # Conjugate: the active profile's piece touches all along (a contact line), the edges recede.
+    assert (length[:, 1] > 0).sum() > s.size
+    assert np.abs(delta[:, 1][length[:, 1] > 0]).max() < 1e-12
+    assert delta[:, [0, 2]][length[:, [0, 2]] > 0].max() < 1e-12
+    assert contact_state(contacts, flanks, pose, 1.0).force_N.max() < 1e-6          # N: rounding only
     # Both flank sides touch along lines at every position (zero backlash).
-    assert touching.min() > 0.5 * 32
-    assert live.all()
+    length = length[:, 1]
+    for side in (-1.0, 1.0):
+        per_position = np.bincount(contacts.row, length * (contacts.side == side), s.size)
+        assert per_position.min() > 0.3 * flanks.face_width_mm
 
 
 def test_gradient_and_residual_are_the_derivatives_of_delta_and_of_the_potential():
+    """∂δ/∂q at fixed stations, and the integrated balance as the derivative of the integrated
+    potential: the loaded intervals move with the pose, but δ vanishes at their ends."""
     rack = PERFECT.with_changes(helix_r_deg=np.where(np.arange(25) == 12, 26.05, 26.0))
     s = np.array([0.3, 1.7, -2.2])
     flanks, pose = _poses(s, w=-1e-3, roll=2e-4, theta_shift=1e-5)
     contacts = contact_set(rack_flank_planes(PRODUCT, rack), flanks, pose, 12, 3.45e6)
     state = contact_state(contacts, flanks, pose, 1.0)
-    live = contacts.stiffness > 0
+    assert (state.force_N > 0).sum() > 10
+    x = _stations(face_pieces(flanks, flank_pose(contacts, pose))).reshape(contacts.row.size, -1)
+
+    def depth(q):
+        return flank_pose(contacts, q).at(flanks, x)
 
     def energy(q):
         st = contact_state(contacts, flanks, q, 1.0)
-        return (np.bincount(contacts.row, 0.5 * st.force_N * np.maximum(st.penetration_mm, 0.0), 3)
+        return (np.bincount(st.row, 0.5 * st.force_N * np.maximum(st.penetration_mm, 0.0), 3)
                 + 900 * q[:, W] + 0.5 * 250 * q[:, W] ** 2)
 
+    at = flank_pose(contacts, pose)
+    _, _, _, y, z, _ = depth(pose)
+    gradient = penetration_gradient(flanks, at.normal_x[:, None], at.normal_y[:, None], at.normal_z[:, None],
+                                    x, y, z, at.yoke_mm[:, None])
     residual, _ = balance(contacts, state, pose, (W, ROLL, THETA), 900.0, 250.0)
     for k, h in ((W, 1e-7), (ROLL, 1e-7), (THETA, 1e-7), (S, 1e-7)):
         step = np.zeros(4)
         step[k] = h
-        numeric = (contact_state(contacts, flanks, pose + step, 1.0).penetration_mm
-                   - contact_state(contacts, flanks, pose - step, 1.0).penetration_mm) / (2 * h)
-        analytic = np.broadcast_to(state.gradient[k], numeric.shape)
-        assert analytic[live] == pytest.approx(numeric[live], abs=1e-6)
+        numeric = (depth(pose + step)[0] - depth(pose - step)[0]) / (2 * h)
+        assert np.broadcast_to(gradient[k], numeric.shape) == pytest.approx(numeric, abs=1e-6)
         if k != S:
             column = (W, ROLL, THETA).index(k)
             du = (energy(pose + step) - energy(pose - step)) / (2 * h)
             assert residual[:, column] == pytest.approx(du, rel=1e-6)
+

@@ -8,13 +8,13 @@ from the pinion) and rolled by φ about its own axis (right-handed about +y).
 A rack plane (n, n·P) then has the normal R_y(φ) n, and a pinion point p
 lies δ = n·P - R_y(φ) n · (p + (0, s, w)) deep inside the rack material.
 
-Each contact point stands for one face-width strip of one flank; it is the
-deepest point of the strip's profile line (pinion_surface.contact_roll), so
-δ is the strip's penetration and the strip carries K_flank · share · δ^a with
-share its part of the face width: a flank pressed evenly along its whole
-face carries K_flank δ^a whatever the number of strips. K_flank is the seed's
-K (one node per flank) unless K is read per node of facets of a given size
-(:func:`flank_stiffness`).
+At each face-width station x the contact point is the deepest point of the
+flank's profile line there (pinion_surface.contact_roll), so δ(x) is the
+flank's penetration at x, and the flank carries the line load
+(K_flank / b) δ(x)^a along its face width b, integrated by flank_line: a flank
+pressed evenly along its whole face carries K_flank δ^a. K_flank is K per node
+of facets of a given size (:func:`flank_stiffness`), or the seed's K itself read
+as one node per flank.
 
 Quasi-static and frictionless: the contact damping C of the seed's law
 vanishes with δ̇ at the bench's 5-10 mm/s, and friction is applied to the
@@ -36,7 +36,7 @@ RACK_PINION_STIFFNESS_N_PER_MM = 3.45e6
 CHORD_FACET_MM = 0.15
 #: Past the tip by more than this roll parameter (rad) a tooth section is out
 #: of reach: its tip has left the plane by 0.3 mm, and the infinite plane
-#: must not catch teeth far from the mesh.
+#: must not catch teeth far from the mesh (flank_line ends the tip edge there).
 REACH_ROLL = 0.3
 
 
@@ -56,32 +56,29 @@ def rolled_normal(normal_x, normal_z, roll_rad=None, cos_sin=None):
     return normal_x * c + normal_z * s, normal_z * c - normal_x * s
 
 
-def strip_contact(flanks: PinionFlanks, normal_x, normal_y, normal_z, offset, x_mm, chi, side,
-                  rack_shift_mm, yoke_travel_mm):
-    """Penetration of one face-width strip of a pinion flank into a rack plane, mm.
+def section_contact(flanks: PinionFlanks, normal_x, normal_y, normal_z, offset, x_mm, chi, side,
+                    rack_shift_mm, yoke_travel_mm):
+    """Penetration of a pinion flank's profile line at face-width stations into a rack plane, mm.
 
     normal_*: the (rolled) plane normal; offset: n·P of the plane in the rack
-    frame (mm); x_mm: the strip's station; chi: its tooth section angle (rad);
+    frame (mm); x_mm: the station; chi: its tooth section angle (rad);
     side: σ; rack_shift_mm s and yoke_travel_mm w of the rack's pose.
     Returns δ (mm, > 0 inside the rack), the contact point (y, z) relative to
-    the pinion axis (mm) and whether the section is within reach of the plane.
+    the pinion axis (mm) and the tangency's roll parameter u* before it is
+    clamped to the active profile (outside it, the contact is the tip or form
+    edge; how far outside a contact is still real is flank_line's business).
     """
-    roll = contact_roll(normal_y, normal_z, chi, side, flanks.base_angle_rad)
-    # Below the form circle the clamped form point recedes from the plane only
-    # until u* = -u_form (by 2/3 r_b u_form³, 35 µm for RP7-M20); further on
-    # the plane would meet the involute's other branch, which is not the tooth.
-    low = flanks.roll_min - min(REACH_ROLL, 2.0 * flanks.roll_min)
-    reach = (roll > low) & (roll < flanks.roll_max + REACH_ROLL)
+    tangency = contact_roll(normal_y, normal_z, chi, side, flanks.base_angle_rad)
     # Past either end of the active profile the deepest point is that end (tip or form circle).
-    roll = np.clip(roll, flanks.roll_min, flanks.roll_max)
+    roll = np.clip(tangency, flanks.roll_min, flanks.roll_max)
     y, z = involute_point(roll, chi, side, flanks.base_radius_mm, flanks.base_angle_rad)
     delta = offset - (normal_x * x_mm + normal_y * (y + rack_shift_mm)
                       + normal_z * (z + flanks.centre_z_mm + yoke_travel_mm))
-    return delta, y, z, reach
+    return delta, y, z, tangency
 
 
 def penetration_gradient(flanks: PinionFlanks, normal_x, normal_y, normal_z, x_mm, y, z, yoke_travel_mm):
-    """∂δ/∂(w, φ, θ, s) of a strip's penetration at its contact point, each like δ.
+    """∂δ/∂(w, φ, θ, s) of the penetration at a station's contact point, each like δ.
 
     w yoke travel (mm), φ rack roll (rad), θ pinion angle (rad), s rack
     position (mm). At the deepest point of the profile ∂δ/∂u = 0, so moving

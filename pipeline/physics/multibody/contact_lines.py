@@ -3,10 +3,10 @@
 
 With nothing compressed, each pinion flank touches its rack plane along a line
 across the face width wherever the tangency of a face-width station
-(pinion_surface.contact_roll) lies on the active profile. In a helical mesh the
+(pinion_surface.contact_roll) lies on the active profile (flank_line's middle piece). In a helical mesh the
 total line length changes as the pinion turns unless the overlap ratio ε_β is
 a whole number, and the lines' load has a moment about the rack axis that
-changes too. Give every millimetre of line the same stiffness (the seed's K
+changes too. Give every millimetre of line the same stiffness (K_flank
 spread over the face width, as the multibody model does) and solve the linear
 balance of yoke travel, roll and pinion angle on those lines only: that is the
 multibody model's stiff limit without its Newton iteration, its edge contacts
@@ -22,9 +22,11 @@ import numpy as np
 
 from pipeline.ingest.product import Product
 from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.multibody.contact import penetration_gradient, strip_contact
-from pipeline.physics.multibody.equilibrium import FREE, ROLL, S, THETA, W, ContactState, balance, contact_set
-from pipeline.physics.multibody.pinion_surface import PinionFlanks, contact_roll
+from pipeline.physics.multibody.contact import penetration_gradient
+from pipeline.physics.multibody.equilibrium import (FREE, ROLL, S, THETA, W, ContactState, balance, contact_set,
+                                                    flank_pose)
+from pipeline.physics.multibody.flank_line import face_pieces, gauss_nodes
+from pipeline.physics.multibody.pinion_surface import PinionFlanks
 from pipeline.physics.multibody.rack_flanks import SIDES, rack_flank_planes
 from pipeline.physics.roll import BENCH_ROLL_PER_BODY_ROLL
 
@@ -49,21 +51,23 @@ def perfect_contact_lines(product: Product, flanks: PinionFlanks, s_mm: np.ndarr
     pose = np.zeros((s_mm.size, 4))
     pose[:, S] = s_mm
     pose[:, THETA] = (s_mm - planes.position_mm[reference]) / flanks.pitch_radius_mm
-    strips = contact_set(planes, flanks, pose, reference, stiffness_N_per_mm)
-    chi = pose[strips.row, THETA] + strips.chi_offset
-    roll = contact_roll(strips.normal_y, strips.normal_z, chi, strips.side, flanks.base_angle_rad)
-    on = (roll >= flanks.roll_min) & (roll <= flanks.roll_max)
-    _, y, z, _ = strip_contact(flanks, strips.normal_x, strips.normal_y, strips.normal_z, strips.offset,
-                               strips.x_mm, chi, strips.side, s_mm[strips.row], 0.0)
-    gradient = penetration_gradient(flanks, strips.normal_x, strips.normal_y, strips.normal_z, strips.x_mm,
+    contacts = contact_set(planes, flanks, pose, reference, stiffness_N_per_mm)
+    at = flank_pose(contacts, pose)
+    # The contact line is the active profile's piece: δ = 0 all along it, rigid and perfect.
+    line = face_pieces(flanks, at)[:, 1]
+    x, weight = gauss_nodes(line, 2)
+    _, _, _, y, z, _ = at.at(flanks, x)
+    gradient = penetration_gradient(flanks, at.normal_x[:, None], at.normal_y[:, None], at.normal_z[:, None], x,
                                     y, z, 0.0)
-    # Nothing is compressed yet (force 0); the lines' stiffness K · share, nothing off them.
-    # One Newton step from there is the whole linear solution.
-    lines = ContactState(np.zeros_like(chi), np.zeros_like(chi), np.where(on, strips.stiffness, 0.0), gradient)
+    # Nothing is compressed yet (force 0); the lines' stiffness K_flank / b per mm, nothing off them.
+    # One Newton step from there is the whole linear solution (two nodes integrate it exactly).
+    lines = ContactState.of_nodes(contacts.row, contacts.flank, x, 0.0, 0.0, contacts.stiffness[:, None] * weight,
+                                  gradient)
     free = FREE["rack_drive"]
-    residual, matrix = balance(strips, lines, pose, free, product.yoke.preload_N, product.yoke.spring_rate_N_per_mm)
+    residual, matrix = balance(contacts, lines, pose, free, product.yoke.preload_N,
+                               product.yoke.spring_rate_N_per_mm)
     q = -np.linalg.solve(matrix, residual[..., None])[..., 0]
-    length = np.stack([np.bincount(strips.row, on * (strips.side == side) * strips.stiffness, s_mm.size)
-                       for side in SIDES], axis=-1) * product.rack.face_width_mm / stiffness_N_per_mm
+    length = np.stack([np.bincount(contacts.row, (line[:, 1] - line[:, 0]) * (contacts.side == side), s_mm.size)
+                       for side in SIDES], axis=-1)
     return ContactLines(length, q[:, free.index(W)] * 1000.0,
                         BENCH_ROLL_PER_BODY_ROLL * np.degrees(q[:, free.index(ROLL)]))

@@ -19,12 +19,13 @@ preload·w + rate·w²/2, so the balances are the gradient of U:
     ∂U/∂s = -F_y = 0                    axial force on the rack (pinion drive)
 
 with the stiffness matrix Σ f' ∇δ ∇δᵀ + rate (w, w) as Jacobian (the terms
-f ∇²δ of the rotations are 1e-5 of it and left out).
+f ∇²δ of the rotations are 1e-5 to 2e-4 of it, measured against finite
+differences, and left out).
 
-The contact strips are kept as one flat set over all positions: only the
-strips of tooth sections within reach of their planes, a third of a
-(position × space × side × strip) block, so each Newton iteration touches
-only those.
+The flanks are kept as one flat set over all positions: only those within
+reach of their planes somewhere on the face, about half of a (position ×
+space × side) block, so each Newton iteration touches only those; each
+flank's line load is integrated along the face by flank_line.
 """
 
 from __future__ import annotations
@@ -34,8 +35,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-from pipeline.physics.multibody.contact import (REACH_ROLL, contact_force, penetration_gradient, rolled_normal,
-                                                strip_contact)
+from pipeline.physics.multibody.contact import REACH_ROLL, contact_force, penetration_gradient, rolled_normal
+from pipeline.physics.multibody.flank_line import FlankPose, face_pieces, gauss_nodes, loaded_intervals
 from pipeline.physics.multibody.pinion_surface import PinionFlanks, contact_roll
 from pipeline.physics.multibody.rack_flanks import SIDES, FlankPlanes
 
@@ -43,19 +44,19 @@ from pipeline.physics.multibody.rack_flanks import SIDES, FlankPlanes
 W, ROLL, THETA, S = 0, 1, 2, 3
 #: Free coordinates per test: θ turns freely in the rack drive, s slides freely in the pinion drive.
 FREE = {"rack_drive": (W, ROLL, THETA), "pinion_drive": (W, ROLL, S)}
-#: Extra roll-parameter margin (rad) when strips are picked at the start pose:
+#: Extra roll-parameter margin (rad) when flanks are picked at the start pose:
 #: Newton moves θ by µrad and φ by mrad, far less than this.
 PICK_MARGIN = 0.05
 
 
 @dataclass(frozen=True, eq=False)
 class ContactSet:
-    """The contact strips within reach at some positions, flat arrays (n_el,).
+    """The pinion flanks within reach of their rack planes at some positions, flat arrays (n_fl,).
 
-    row: the position each strip belongs to; normal_x/y/z, offset: its rack
-    plane (rack frame); x_mm: face-width station; chi_offset: tooth section
-    angle minus θ (rad); side σ; stiffness: K · share (N/mm^a); flank: index
-    tooth * 2 + (0 L, 1 R) of the pinion flank it belongs to.
+    row: the position each flank belongs to; normal_x/y/z, offset: its rack plane (rack
+    frame); chi_offset: its tooth section angle at x = 0 minus θ (rad); side σ;
+    stiffness: K_flank / b, the flank's stiffness per mm of face width (N/mm^a per mm);
+    flank: index tooth * 2 + (0 L, 1 R) of the pinion flank.
     """
 
     row: np.ndarray
@@ -63,14 +64,13 @@ class ContactSet:
     normal_y: np.ndarray
     normal_z: np.ndarray
     offset: np.ndarray
-    x_mm: np.ndarray
     chi_offset: np.ndarray
     side: np.ndarray
     stiffness: np.ndarray
     flank: np.ndarray
 
     def of_rows(self, keep: np.ndarray) -> "ContactSet":
-        """The strips of the positions where ``keep`` (n_pos,) is True, rows renumbered 0.."""
+        """The flanks of the positions where ``keep`` (n_pos,) is True, rows renumbered 0.."""
         pick = keep[self.row]
         renumber = np.cumsum(keep) - 1
         arrays = {f.name: getattr(self, f.name)[pick] for f in fields(self)}
@@ -82,77 +82,111 @@ def spaces_in_reach(flanks: PinionFlanks) -> int:
     """Spaces either side of the rack position that a pinion tooth can touch.
 
     A tooth section is within reach while its contact roll parameter is in
-    (roll_min - reach, roll_max + REACH_ROLL) (contact.strip_contact); with
+    (form_edge_end_roll, roll_max + REACH_ROLL) (flank_line.face_pieces); with
     u* = ω_b + α_t ∓ χ and χ = χ_0 + x tan β / r_p over the face width, that
     bounds the tooth angle |χ_0|, i.e. |s - y_j| / r_p.
     """
-    low = flanks.roll_min - min(REACH_ROLL, 2.0 * flanks.roll_min)
+    low = flanks.form_edge_end_roll
     centre = flanks.base_angle_rad + math.atan(flanks.transverse_tan_alpha)
-    half_face = flanks.lead_rad_per_mm * np.abs(flanks.face_x_mm).max()
+    half_face = 0.5 * abs(flanks.lead_rad_per_mm) * flanks.face_width_mm
     chi_max = max(centre - low, flanks.roll_max + REACH_ROLL - centre) + half_face + PICK_MARGIN
     return int(math.ceil(chi_max / flanks.tooth_pitch_rad))
 
 
 def contact_set(planes: FlankPlanes, flanks: PinionFlanks, start: np.ndarray, reference: int,
                 stiffness_N_per_mm: float) -> ContactSet:
-    """The strips within reach at the start poses (n_pos, 4) of the positions.
+    """The flanks within reach at the start poses (n_pos, 4) of the positions.
 
     Space ``reference`` holds pinion tooth 0 at θ = 0; space j holds tooth
     (j - reference) mod z, whose section at x is turned by θ - (j - reference)
     2π/z + x tan β / r_p. Spaces the rack lacks, or without a CMM value, take
-    no load.
+    no load. stiffness_N_per_mm: K_flank, of a flank pressed evenly along its face.
     """
-    n_pos, n, n_face = start.shape[0], planes.position_mm.size, flanks.face_x_mm.size
+    n = planes.position_mm.size
     above = np.searchsorted(planes.position_mm, start[:, S], side="right")   # y_{above-1} <= s < y_above
     reach = spaces_in_reach(flanks)
     space = above[:, None] + np.arange(-reach, reach)                         # (n_pos, n_win)
     present = (space >= 0) & (space < n)
     j = np.clip(space, 0, n - 1)
-    usable = present & planes.valid[j]
     order = space - reference
-    shape = space.shape + (2, n_face)
+    shape = space.shape + (2,)
     normal = planes.normal[j]                                                  # (n_pos, n_win, 2, 3)
-    chi = (-order[..., None, None] * flanks.tooth_pitch_rad
-           + flanks.lead_rad_per_mm * flanks.face_x_mm) * np.ones((1, 1, 2, 1))
-    side = np.broadcast_to(SIDES[:, None], shape)
-    nx, nz = rolled_normal(normal[..., 0], normal[..., 2], start[:, ROLL, None, None])
-    roll = contact_roll(normal[..., 1, None], nz[..., None], start[:, THETA, None, None, None] + chi, side,
-                        flanks.base_angle_rad)
-    low = flanks.roll_min - min(REACH_ROLL, 2.0 * flanks.roll_min) - PICK_MARGIN
-    pick = (roll > low) & (roll < flanks.roll_max + REACH_ROLL + PICK_MARGIN) & usable[..., None, None]
-    flank = np.mod(order, flanks.teeth)[..., None, None] * 2 + (side > 0)
+    chi = np.broadcast_to(-order[..., None] * flanks.tooth_pitch_rad, shape)
+    side = np.broadcast_to(SIDES, shape)
+    _, nz = rolled_normal(normal[..., 0], normal[..., 2], start[:, ROLL, None, None])
+    roll = contact_roll(normal[..., 1], nz, start[:, THETA, None, None] + chi, side, flanks.base_angle_rad)
+    # The roll parameter sweeps lead · b across the face: pick the flanks whose sweep meets the reach.
+    sweep = 0.5 * abs(flanks.lead_rad_per_mm) * flanks.face_width_mm + PICK_MARGIN
+    low = flanks.form_edge_end_roll
+    pick = ((roll + sweep > low) & (roll - sweep < flanks.roll_max + REACH_ROLL)
+            & (present & planes.valid[j])[..., None])
+    flank = np.mod(order, flanks.teeth)[..., None] * 2 + (side > 0)
 
     def flat(a):
         return np.broadcast_to(a, shape)[pick]
 
     return ContactSet(
-        row=flat(np.arange(n_pos)[:, None, None, None]), normal_x=flat(normal[..., 0, None]),
-        normal_y=flat(normal[..., 1, None]), normal_z=flat(normal[..., 2, None]),
-        offset=flat(planes.offset[j][..., None]), x_mm=flat(flanks.face_x_mm), chi_offset=flat(chi),
-        side=flat(side), stiffness=flat(stiffness_N_per_mm * flanks.face_share), flank=flat(flank))
+        row=flat(np.arange(start.shape[0])[:, None, None]), normal_x=flat(normal[..., 0]),
+        normal_y=flat(normal[..., 1]), normal_z=flat(normal[..., 2]), offset=flat(planes.offset[j]),
+        chi_offset=flat(chi), side=flat(side), stiffness=flat(stiffness_N_per_mm / flanks.face_width_mm),
+        flank=flat(flank))
 
 
 @dataclass(frozen=True, eq=False)
 class ContactState:
-    """Penetration δ (mm), force f (N), slope df/dδ (N/mm) and ∂δ/∂(w, φ, θ, s) of every strip."""
+    """The contact at Gauss nodes along the flanks' loaded intervals, flat arrays (n_node,).
 
+    row, flank: the node's position and pinion flank (as ContactSet); x_mm: its face-width
+    station; penetration δ (mm), force f (N, the node's weight of the line load), slope
+    df/dδ (N/mm) and ∂δ/∂(w, φ, θ, s).
+    """
+
+    row: np.ndarray
+    flank: np.ndarray
+    x_mm: np.ndarray
     penetration_mm: np.ndarray
     force_N: np.ndarray
     slope_N_per_mm: np.ndarray
     gradient: tuple
 
+    @classmethod
+    def of_nodes(cls, row, flank, x_mm, penetration_mm, force_N, slope_N_per_mm, gradient):
+        """From arrays (m, k) of k nodes on each of m intervals, whose positions and pinion
+        flanks are row and flank (m,)."""
+        def flat(a):
+            return np.broadcast_to(a, x_mm.shape).ravel()
 
-def contact_state(contacts: ContactSet, flanks: PinionFlanks, pose: np.ndarray, exponent: float) -> ContactState:
-    """The strips' contact at poses (n_pos, 4) = (w, φ, θ, s) of their positions."""
-    w, theta, s = (pose[contacts.row, k] for k in (W, THETA, S))
-    # One cos/sin per position, spread to its strips.
+        k = x_mm.shape[1]
+        return cls(np.repeat(row, k), np.repeat(flank, k), flat(x_mm), flat(penetration_mm),
+                   flat(force_N), flat(slope_N_per_mm), tuple(flat(g) for g in gradient))
+
+
+def flank_pose(contacts: ContactSet, pose: np.ndarray) -> FlankPose:
+    """The flanks of ``contacts`` against their rolled planes at poses (n_pos, 4) = (w, φ, θ, s)."""
+    # One cos/sin per position, spread to its flanks.
     cos_sin = (np.cos(pose[:, ROLL])[contacts.row], np.sin(pose[:, ROLL])[contacts.row])
     nx, nz = rolled_normal(contacts.normal_x, contacts.normal_z, cos_sin=cos_sin)
-    delta, y, z, reach = strip_contact(flanks, nx, contacts.normal_y, nz, contacts.offset, contacts.x_mm,
-                                       theta + contacts.chi_offset, contacts.side, s, w)
-    force, slope = contact_force(delta, np.where(reach, contacts.stiffness, 0.0), exponent)
-    gradient = penetration_gradient(flanks, nx, contacts.normal_y, nz, contacts.x_mm, y, z, w)
-    return ContactState(delta, force, slope, gradient)
+    return FlankPose(nx, contacts.normal_y, nz, contacts.offset, pose[contacts.row, THETA] + contacts.chi_offset,
+                     contacts.side, pose[contacts.row, S], pose[contacts.row, W])
+
+
+def contact_state(contacts: ContactSet, flanks: PinionFlanks, pose: np.ndarray, exponent: float,
+                  nodes: int = 4) -> ContactState:
+    """The flanks' contact at poses (n_pos, 4), integrated along the face by ``nodes`` Gauss
+    nodes on each loaded interval of each piece (flank_line)."""
+    at = flank_pose(contacts, pose)
+    pieces = face_pieces(flanks, at)
+    intervals = loaded_intervals(flanks, at, pieces).reshape(-1, 2)
+    # Most pieces touch nothing (a fifth are loaded at a production equilibrium): only the others get nodes.
+    loaded = np.flatnonzero(intervals[:, 1] > intervals[:, 0])
+    owner = loaded // pieces.shape[1]
+    x, weight = gauss_nodes(intervals[loaded], nodes)
+    part = at.take(owner)
+    delta, _, _, y, z, _ = part.at(flanks, x)
+    force, slope = contact_force(delta, contacts.stiffness[owner, None] * weight, exponent)
+    gradient = penetration_gradient(flanks, part.normal_x[:, None], part.normal_y[:, None], part.normal_z[:, None],
+                                    x, y, z, part.yoke_mm[:, None])
+    return ContactState.of_nodes(contacts.row[owner], contacts.flank[owner], x, delta, force, slope, gradient)
 
 
 def balance(contacts: ContactSet, state: ContactState, pose: np.ndarray, free: tuple, preload_N: float,
@@ -166,10 +200,10 @@ def balance(contacts: ContactSet, state: ContactState, pose: np.ndarray, free: t
     residual = np.empty((n_pos, k))
     jacobian = np.empty((n_pos, k, k))
     for a in range(k):
-        residual[:, a] = np.bincount(contacts.row, state.force_N * grad[a], n_pos)
+        residual[:, a] = np.bincount(state.row, state.force_N * grad[a], n_pos)
         weighted = state.slope_N_per_mm * grad[a]
         for b in range(a, k):
-            jacobian[:, a, b] = jacobian[:, b, a] = np.bincount(contacts.row, weighted * grad[b], n_pos)
+            jacobian[:, a, b] = jacobian[:, b, a] = np.bincount(state.row, weighted * grad[b], n_pos)
     residual[:, 0] += preload_N + rate_N_per_mm * pose[:, W]
     jacobian[:, 0, 0] += rate_N_per_mm
     return residual, jacobian
@@ -177,5 +211,5 @@ def balance(contacts: ContactSet, state: ContactState, pose: np.ndarray, free: t
 
 def flank_forces(contacts: ContactSet, state: ContactState, n_pos: int, teeth: int) -> np.ndarray:
     """Normal force on each pinion flank, N, (n_pos, teeth, 2) with [..., 0] L and [..., 1] R."""
-    index = contacts.row * (2 * teeth) + contacts.flank
+    index = state.row * (2 * teeth) + state.flank
     return np.bincount(index, state.force_N, n_pos * 2 * teeth).reshape(n_pos, teeth, 2)

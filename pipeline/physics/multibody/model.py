@@ -20,7 +20,7 @@ from pipeline.physics.geometry import RackGeometry
 from pipeline.physics.interpolate import along_stroke
 from pipeline.physics.kinematics import Kinematics
 from pipeline.physics.multibody.channels import drive_force_N, flank_friction_mu
-from pipeline.physics.multibody.contact import RACK_PINION_STIFFNESS_N_PER_MM, flank_stiffness
+from pipeline.physics.multibody.contact import CHORD_FACET_MM, RACK_PINION_STIFFNESS_N_PER_MM, flank_stiffness
 from pipeline.physics.multibody.equilibrium import (FREE, ROLL, S, THETA, W, balance, contact_set, contact_state,
                                                     flank_forces, spaces_in_reach)
 from pipeline.physics.multibody.pinion_surface import PinionFlanks, pinion_flanks
@@ -80,13 +80,16 @@ class MultibodyResult:
 class MultibodyModel:
     """Quasi-static rack-pinion-yoke equilibrium for one product (seed §4).
 
-    points: contact points per flank across the face width, the
-    discretisation (each carries its share of K; 64 keeps the channels within
-    2 % of the converged ones, docs/models.md). exponent: a of K δ^a.
-    stiffness_N_per_mm: the seed's K (Table 2), by default that of one flank
-    pressed evenly along its whole face width b; facet_size_mm h reads K per
-    node instead, as RecurDyn applies it, so the flank is K b / h stiff
-    (:attr:`flank_stiffness_N_per_mm`; docs/models.md, "Seed benchmark").
+    nodes: Gauss nodes on each loaded interval of each flank piece, the one
+    discretisation along the face (flank_line: the face is not sampled; 2 already
+    integrate the active profile exactly, 4 the edges within 0.01 %,
+    docs/models.md). exponent: a of K δ^a. stiffness_N_per_mm: the seed's K
+    (Table 2), read per node of facets of facet_size_mm along the contact, as
+    RecurDyn applies it: a flank pressed evenly along its face width b is
+    K b / h stiff (:attr:`flank_stiffness_N_per_mm`). The default facet is the
+    coarsest flat one that follows the pinion's involute within 1 µm
+    (contact.CHORD_FACET_MM); None reads K as that of one whole flank
+    (docs/models.md, "Seed benchmark").
     tip_diameter_mm, form_diameter_mm: the pinion's active profile
     (:func:`pinion_flanks` has the defaults). mesh_mu_flank:
     Coulomb coefficient on the flank normal forces; None converts the
@@ -94,13 +97,17 @@ class MultibodyModel:
     residual, relative to the preload (N) and preload · r_p (N·mm).
     """
 
-    def __init__(self, product: Product, points: int = 64, exponent: float = 1.0,
+    #: Bumped when a change of the code changes the predictions (compute recomputes them).
+    #: 2: the line load integrated along the face (flank_line), K per node of chord facets.
+    REVISION = 2
+
+    def __init__(self, product: Product, nodes: int = 4, exponent: float = 1.0,
                  stiffness_N_per_mm: float = RACK_PINION_STIFFNESS_N_PER_MM,
-                 facet_size_mm: float | None = None,
+                 facet_size_mm: float | None = CHORD_FACET_MM,
                  tip_diameter_mm: float | None = None, form_diameter_mm: float | None = None,
                  mesh_mu_flank: float | None = None, tolerance: float = 1e-6, max_iterations: int = 40):
         self.product = product
-        self.points = points
+        self.nodes = nodes
         self.exponent = exponent
         self.stiffness_N_per_mm = stiffness_N_per_mm
         self.facet_size_mm = facet_size_mm
@@ -115,7 +122,7 @@ class MultibodyModel:
         return flank_stiffness(self.stiffness_N_per_mm, self.product.rack.face_width_mm, self.facet_size_mm)
 
     def flanks(self) -> PinionFlanks:
-        return pinion_flanks(self.product, self.points, self.tip_diameter_mm, self.form_diameter_mm)
+        return pinion_flanks(self.product, self.tip_diameter_mm, self.form_diameter_mm)
 
     def predict(self, rack: RackGeometry, kin: Kinematics, drive: str = "rack_drive") -> Prediction:
         """Bench channels of one gear set, arrays (n_samples,): yoke µm, roll deg, force N, torque N·m."""
@@ -161,18 +168,20 @@ class MultibodyModel:
         usable = inside & _reach_is_measured(planes, flanks, start[:, S])
         free = FREE[drive]
         yoke = self.product.yoke
-        subset = {"size": -1, "contacts": contacts}
+        subset = {"rows": None, "contacts": contacts}
 
         def evaluate(q, rows):
-            # Converged positions leave the batch: keep only the strips of the others.
-            if subset["size"] != rows.size:
+            # Converged positions leave the batch: keep only the flanks of the others.
+            if subset["rows"] is None or not np.array_equal(subset["rows"], rows):
                 keep = np.zeros(start.shape[0], dtype=bool)
                 keep[rows] = True
-                subset.update(size=rows.size, contacts=contacts.of_rows(keep))
+                subset.update(rows=rows.copy(), contacts=contacts.of_rows(keep))
             pose = start[rows].copy()
             pose[:, free] = q
-            state = contact_state(subset["contacts"], flanks, pose, self.exponent)
-            return balance(subset["contacts"], state, pose, free, yoke.preload_N, yoke.spring_rate_N_per_mm)
+            state = contact_state(subset["contacts"], flanks, pose, self.exponent, self.nodes)
+            residual, jacobian = balance(subset["contacts"], state, pose, free, yoke.preload_N,
+                                         yoke.spring_rate_N_per_mm)
+            return residual, jacobian, self._potential(state, pose)
 
         moment_scale = yoke.preload_N * flanks.pitch_radius_mm
         scale = np.array([yoke.preload_N, moment_scale, moment_scale, yoke.preload_N])[list(free)]
@@ -180,18 +189,23 @@ class MultibodyModel:
                         self.tolerance, self.max_iterations)
         pose = start.copy()
         pose[:, free] = solved.solution
-        state = contact_state(contacts, flanks, pose, self.exponent)
+        state = contact_state(contacts, flanks, pose, self.exponent, self.nodes)
         # The coordinate the test drives: its ∂U is the load the drive must give.
         driven = S if drive == "rack_drive" else THETA
-        load = np.bincount(contacts.row, state.force_N * state.gradient[driven], pose.shape[0])
+        load = np.bincount(state.row, state.force_N * state.gradient[driven], pose.shape[0])
         if driven == THETA:
             load = load / flanks.pitch_radius_mm
-        # ∫ K δ^a dδ = f δ / (a + 1) per strip, and the spring's preload·w + rate·w²/2.
-        energy = (np.bincount(contacts.row, state.force_N * np.maximum(state.penetration_mm, 0.0),
-                              pose.shape[0]) / (self.exponent + 1.0)
-                  + yoke.preload_N * pose[:, W] + 0.5 * yoke.spring_rate_N_per_mm * pose[:, W] ** 2)
+        energy = self._potential(state, pose)
         return (pose, flank_forces(contacts, state, pose.shape[0], flanks.teeth), load, energy,
                 solved.residual, solved.iterations, solved.converged & usable)
+
+    def _potential(self, state, pose: np.ndarray) -> np.ndarray:
+        """U at poses (n, 4), N·mm: ∫ K δ^a dδ = f δ / (a + 1) per node, and the spring's
+        preload·w + rate·w²/2."""
+        yoke = self.product.yoke
+        contacts = np.bincount(state.row, state.force_N * np.maximum(state.penetration_mm, 0.0), pose.shape[0])
+        return (contacts / (self.exponent + 1.0) + yoke.preload_N * pose[:, W]
+                + 0.5 * yoke.spring_rate_N_per_mm * pose[:, W] ** 2)
 
     def _result(self, pose, tooth, drive_load, energy, residual, iterations, converged, reference_mm,
                 direction, flanks: PinionFlanks) -> MultibodyResult:

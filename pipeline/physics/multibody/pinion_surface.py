@@ -46,8 +46,7 @@ class PinionFlanks:
     its tooth's centre line; roll_min, roll_max, the active profile as involute
     roll parameters u (pinion form circle to tip circle); lead_rad_per_mm
     tan β / r_p, the turn of the transverse section per mm of face width;
-    face_x_mm (n,), the face-width stations (midpoints of n equal strips);
-    face_share (n,), each station's share of the face width (sums to 1).
+    face_width_mm b, the face centred on x = 0.
     """
 
     teeth: int
@@ -58,12 +57,17 @@ class PinionFlanks:
     roll_min: float
     roll_max: float
     lead_rad_per_mm: float
-    face_x_mm: np.ndarray
-    face_share: np.ndarray
+    face_width_mm: float
 
     @property
     def tooth_pitch_rad(self) -> float:
         return 2.0 * math.pi / self.teeth
+
+    @property
+    def form_edge_end_roll(self) -> float:
+        """Roll parameter u* of a plane's tangency at which the form edge stops turning away from
+        the plane, u_f - atan u_f: there the edge's radius lies parallel to the plane (flank_line)."""
+        return self.roll_min - math.atan(self.roll_min)
 
     @property
     def transverse_tan_alpha(self) -> float:
@@ -82,9 +86,9 @@ def pitch_line_z_mm(product: Product) -> float:
     return r.back_to_root_mm + r.dedendum_mm - r.diameter_mm / 2.0
 
 
-def pinion_flanks(product: Product, points: int = 16, tip_diameter_mm: float | None = None,
+def pinion_flanks(product: Product, tip_diameter_mm: float | None = None,
                   form_diameter_mm: float | None = None) -> PinionFlanks:
-    """The pinion of ``product`` meshing with its rack, with ``points`` stations across the face width.
+    """The pinion of ``product`` meshing with its rack.
 
     The pinion has the rack's normal module and pressure angle and the
     product's teeth and helix, no profile shift (the product gives none) and
@@ -102,8 +106,6 @@ def pinion_flanks(product: Product, points: int = 16, tip_diameter_mm: float | N
         raise ValueError(f"pinion helix {pinion.helix_angle_deg}° differs from the rack's "
                          f"{rack.helix_angle_deg}°: a crossed-axis mesh is not modelled "
                          "(the pinion axis is taken perpendicular to the rack axis)")
-    if points < 1:
-        raise ValueError(f"points must be >= 1, got {points}")
     m_n = rack.normal_module_mm
     beta = math.radians(pinion.helix_angle_deg)
     alpha_t = float(transverse_pressure_angle_rad(rack.normal_pressure_angle_deg, pinion.helix_angle_deg))
@@ -120,13 +122,11 @@ def pinion_flanks(product: Product, points: int = 16, tip_diameter_mm: float | N
     if not 0.0 <= roll_min < roll_max:
         raise ValueError(f"form diameter ({2 * r_b * math.hypot(1, roll_min):.3f} mm) must lie between "
                          f"the base circle ({2 * r_b:.3f} mm) and the tip ({tip_diameter_mm:.3f} mm)")
-    width = rack.face_width_mm
-    x = (np.arange(points) + 0.5) / points * width - width / 2.0
     return PinionFlanks(
         teeth=pinion.teeth, pitch_radius_mm=r_p, base_radius_mm=r_b,
         centre_z_mm=pitch_line_z_mm(product) + r_p, base_angle_rad=base_angle,
         roll_min=roll_min, roll_max=roll_max,
-        lead_rad_per_mm=math.tan(beta) / r_p, face_x_mm=x, face_share=np.full(points, 1.0 / points))
+        lead_rad_per_mm=math.tan(beta) / r_p, face_width_mm=rack.face_width_mm)
 
 
 def _roll_at(radius_mm: float, base_radius_mm: float) -> float:
@@ -204,16 +204,18 @@ def contact_roll(normal_y, normal_z, chi, side, base_angle_rad):
     return base_angle_rad - side * (omega + chi)
 
 
-def flank_grid(flanks: PinionFlanks, theta_rad: float, tooth: int, side: int, n_profile: int):
+def flank_grid(flanks: PinionFlanks, theta_rad: float, tooth: int, side: int, n_profile: int, face_x_mm):
     """Sampled points of one flank on its involute helicoid, face width × profile, mm.
 
     Points of pinion tooth ``tooth`` (0 is centred on -z at θ = 0), side σ,
     at pinion angle θ, in the frame with the pinion axis at (y = 0, z = z_c):
-    arrays x, y, z of shape (n_face, n_profile), the profile sampled evenly in
-    roll parameter over the active profile.
+    arrays x, y, z of shape (n_face, n_profile) at the face-width stations
+    face_x_mm (n_face,), the profile sampled evenly in roll parameter over the
+    active profile.
     """
+    face_x_mm = np.asarray(face_x_mm, dtype=float)
     roll = np.linspace(flanks.roll_min, flanks.roll_max, n_profile)
-    chi = theta_rad - tooth * flanks.tooth_pitch_rad + flanks.lead_rad_per_mm * flanks.face_x_mm
+    chi = theta_rad - tooth * flanks.tooth_pitch_rad + flanks.lead_rad_per_mm * face_x_mm
     y, z = involute_point(roll[None, :], chi[:, None], side, flanks.base_radius_mm, flanks.base_angle_rad)
-    x = np.broadcast_to(flanks.face_x_mm[:, None], y.shape)
+    x = np.broadcast_to(face_x_mm[:, None], y.shape)
     return x, y, z + flanks.centre_z_mm
