@@ -66,7 +66,7 @@ def run_nightly(inbox: Path, data: Path | None, db: str | None,
 
 
 #: What the nightly job predicts with: the analytical model alone, incremental, in a few seconds
-#: for a day's gear sets; the multibody model (0.3 s CPU a run) is run on demand (docs/models.md).
+#: for a day's gear sets; the multibody model (0.5 s CPU a run) is run on demand (docs/models.md).
 NIGHTLY_MODEL = "analytical"
 
 

@@ -81,11 +81,11 @@ def report_key(file_sha256: str, rack_serial: str, measured_at: datetime) -> str
     return f"{file_sha256}:{rack_serial}:{measured_at.isoformat()}"
 
 
-def input_hash(run: RunInput, design: dict | None, version_config: dict) -> str:
+def input_hash(run: RunInput, design: dict | None, version_config: dict, model_revision: dict) -> str:
     """sha256 of everything a prediction is a function of; reports and runs never change once stored,
-    so their files' sha256 stand for them."""
+    so their files' sha256 stand for them; the model's code by its revision (models.model_revision)."""
     payload = {"cmm_report": run.cmm_report_key, "bench_run": run.bench_run_sha256, "product": design,
-               "model_version": version_config}
+               "model_version": version_config, "model": model_revision}
     return hashlib.sha256(json.dumps(payload, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 

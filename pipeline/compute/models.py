@@ -1,6 +1,7 @@
 """The models compute can run, by name, imported only when asked for.
 
-A model is a class ``Model(product)`` with ``predict(rack, kin) -> Prediction``.
+A model is a class ``Model(product)`` with ``predict(rack, kin) -> Prediction`` and an
+integer ``REVISION``.
 The import is lazy so that a model still being written (or needing a heavy
 dependency) never stops the others: its name stays in the registry and asking
 for it says why it cannot be had.
@@ -40,6 +41,17 @@ def model_class(name: str) -> type:
     except Exception as exc:  # noqa: BLE001 - any failure to import means "not available", with its reason
         raise ModelUnavailable(f"model {name!r} is not available: {REGISTRY[name]} could not be imported "
                                f"({type(exc).__name__}: {exc})") from exc
+
+
+def model_revision(name: str) -> dict:
+    """What the named model's predictions depend on besides their inputs: its ``REVISION``
+    (bumped when a change of its physics or numerics changes its outputs) and its constructor's
+    defaults, which compute uses. Part of every prediction's input hash, so a store computed by
+    an older model is recomputed once."""
+    cls = model_class(name)
+    defaults = {p.name: p.default for p in inspect.signature(cls).parameters.values()
+                if p.default is not inspect.Parameter.empty}
+    return {"revision": getattr(cls, "REVISION", 0), "defaults": defaults}
 
 
 def unavailable(names: list[str]) -> dict[str, str]:

@@ -24,7 +24,7 @@ from db import models
 from db.engine import session_factory
 from db.series import SeriesStore
 from pipeline.compute.inputs import RunInput, input_hash, plan_runs
-from pipeline.compute.models import REGISTRY, model_class, unavailable
+from pipeline.compute.models import REGISTRY, model_class, model_revision, unavailable
 from pipeline.compute.versions import VersionSpec, baseline, ensure_versions
 from pipeline.compute.worker import PREDICTIONS_DIR, GearSetTask, Job, compute_gear_set, compute_on_worker
 from pipeline.parallel import LOCAL, executor, worker_count
@@ -109,13 +109,14 @@ def compute(engine: Engine, series: SeriesStore, specs: list[VersionSpec], seria
 def _tasks(runs: list[RunInput], specs: list[VersionSpec], versions: dict, designs: dict, stored: dict,
            summary: ComputeSummary) -> list[GearSetTask]:
     jobs: dict[str, list[Job]] = defaultdict(list)
+    revisions = {spec.model: model_revision(spec.model) for spec in specs}
     for run in runs:
         if run.cmm_report_id is None:
             summary.pending.append(f"{run.describe()}: no CMM report of rack {run.rack_serial} measured before it")
             continue
         for spec in specs:
             version = versions[spec.name]
-            digest = input_hash(run, designs.get(run.product_id), spec.config())
+            digest = input_hash(run, designs.get(run.product_id), spec.config(), revisions[spec.model])
             if stored.get((version.id, run.bench_run_id)) == digest:
                 summary.unchanged += 1
             else:

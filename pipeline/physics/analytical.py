@@ -32,6 +32,9 @@ CHUNK_SETS = 64
 class AnalyticalModel:
     """Seed §5 for one product. ``predict`` for one gear set, ``predict_population`` for many."""
 
+    #: Bumped when a change of the code changes the predictions (compute recomputes them).
+    REVISION = 1
+
     def __init__(self, product: Product):
         self.product = product
 

@@ -24,6 +24,7 @@ from db.engine import make_engine, session_factory
 from pipeline.cli import app
 from pipeline.compute import EXIT_PREDICTION_ERRORS, versions_for
 from pipeline.compute.models import REGISTRY, ModelUnavailable
+from pipeline.physics.analytical import AnalyticalModel
 from pipeline.stages import run_nightly
 
 TESTS = ("rack_drive", "pinion_drive")
@@ -331,6 +332,14 @@ def test_a_model_that_cannot_be_imported_says_so(monkeypatch, inbox, store):
     result = CliRunner().invoke(app, ["compute", "--model", "all", "--data", str(store.data), "--db", store.db])
     assert result.exit_code == 0, result.output
     assert {version for version, _ in store.rows()} == {"analytical"}
+
+
+def test_a_new_model_revision_recomputes_its_version(monkeypatch, inbox, store):
+    store.ingest(inbox)
+    store.compute()
+    assert store.compute().computed == {}
+    monkeypatch.setattr(AnalyticalModel, "REVISION", AnalyticalModel.REVISION + 1)
+    assert store.compute().computed == {"analytical": 12}
 
 
 def test_serials_limit_the_batch_and_unknown_ones_are_reported(inbox, store):
