@@ -3,7 +3,7 @@
     pip install -e .[docs] && python docs/img/multibody_lead_error.py
 
 Why the multibody model lifts the rack less than seed eq. 16 for a lead error
-at the seed's contact stiffness: the HELIX_R_07 = 26.02° signature with the
+with the seed's K per whole flank: the HELIX_R_07 = 26.02° signature with the
 whole mesh and with space 07 alone carrying the rack (every other space lowered
 out of reach), and the ratio multibody / eq. 16 of the three single errors
 against c = the mesh's compression under the preload / eq. 16's misfit, swept
@@ -64,7 +64,8 @@ def peak(values):
 def ratios(rack, first, last, factor):
     """(c, yoke ratio, roll ratio) of one single-error rack at K = factor · K_seed."""
     _, kin = stroke(first, last)
-    yoke, roll, ref = signature(MultibodyModel(PRODUCT, stiffness_N_per_mm=K_SEED * factor), rack, PERFECT, kin)
+    yoke, roll, ref = signature(MultibodyModel(PRODUCT, stiffness_N_per_mm=K_SEED * factor, facet_size_mm=None),
+                                rack, PERFECT, kin)
     an = ANALYTICAL.predict(rack, kin)
     an_yoke, an_roll = peak(an.yoke_position_um), peak(an.rack_roll_deg)
     c = abs(ref.yoke_position_um.mean()) / abs(an_yoke)
@@ -76,14 +77,15 @@ def main() -> None:
     helix = one("helix_r_deg", 7, 26.02)
     s, kin = stroke(7, 7)
     an = ANALYTICAL.predict(helix, kin)
-    curves = {"multibody, seed K": signature(MultibodyModel(PRODUCT), helix, PERFECT, kin),
-              "multibody, 100 K": signature(MultibodyModel(PRODUCT, stiffness_N_per_mm=100 * K_SEED),
-                                            helix, PERFECT, kin)}
+    curves = {"multibody, seed K per flank": signature(MultibodyModel(PRODUCT, facet_size_mm=None), helix,
+                                                       PERFECT, kin),
+              "multibody, K per node of chord facets (default)": signature(MultibodyModel(PRODUCT), helix,
+                                                                           PERFECT, kin)}
     # Space 07 alone: valid where lowering the others twice as far changes nothing (they carry no load).
-    alone_model = MultibodyModel(PRODUCT)
+    alone_model = MultibodyModel(PRODUCT, facet_size_mm=None)
     near, far = (signature(alone_model, alone(helix, 7, d), alone(PERFECT, 7, d), kin) for d in (0.05, 0.1))
     holds = np.abs(near[2].yoke_position_um - far[2].yoke_position_um) < 1e-6
-    curves["space 07 alone, seed K"] = tuple(np.where(holds, v, np.nan) for v in near[:2]) + (near[2],)
+    curves["space 07 alone, seed K per flank"] = tuple(np.where(holds, v, np.nan) for v in near[:2]) + (near[2],)
     face_end = Y[6] - PRODUCT.rack.face_width_mm / 2 * np.tan(np.radians(PRODUCT.rack.helix_angle_deg))
     for col, (an_values, unit) in enumerate(((an.yoke_position_um, "yoke travel (µm)"),
                                              (an.rack_roll_deg, "rack roll (deg)"))):
@@ -106,7 +108,7 @@ def main() -> None:
     print(f"analytical: yoke peak {peak(an.yoke_position_um):+.3f} µm, roll {peak(an.rack_roll_deg):+.4f} deg; "
           f"space 07 alone holds the rack over s - y07 in [{s[holds].min() - Y[6]:+.2f}, {s[holds].max() - Y[6]:+.2f}] mm")
 
-    factors = [1, 2, 5, 10, 20, 50, 100]
+    factors = [1, 2, 5, 10, 20, 50, 100, 147]          # 147: K per node of chord facets (the default)
     cases = {"HELIX_R_07 +0.02°, K swept": (helix, 7, 7),
              "PITCH_10 +8 µm, K swept": (one("pitch_um", 10, 8.0), 9, 10),
              "OVERBALL_13 +5 µm, K swept": (one("overball_dev_mm", 13, 0.005), 13, 13)}

@@ -3,8 +3,9 @@
     pip install -e .[docs] && python docs/img/multibody_single_errors.py
 
 Single-error racks of RP7-M20: yoke travel and rack roll along the stroke,
-analytical model (seed eq. 15-16) against the multibody model at the seed's
-contact stiffness and 100x stiffer; plus the perfect rack (seed §4.4).
+analytical model (seed eq. 15-16) against the multibody model with the seed's K
+per whole flank and per node of chord facets (the default, 147 times stiffer);
+plus the perfect rack (seed §4.4).
 Multibody curves are the signature: rack with the error minus perfect rack.
 """
 
@@ -41,8 +42,8 @@ def main() -> None:
              ("PITCH_10 = +8 µm", one("pitch_um", 10, 8.0), 9, 10),
              ("OVERBALL_13 = +5 µm", one("overball_dev_mm", 13, 0.005), 13, 13)]
     analytical = AnalyticalModel(PRODUCT)
-    models = {"multibody, seed K": MultibodyModel(PRODUCT),
-              "multibody, 100 K": MultibodyModel(PRODUCT, stiffness_N_per_mm=3.45e8)}
+    models = {"multibody, seed K per flank": MultibodyModel(PRODUCT, facet_size_mm=None),
+              "multibody, K per node of chord facets (default)": MultibodyModel(PRODUCT)}
     fig, axes = plt.subplots(len(cases) + 1, 2, figsize=(11, 11), sharex=False)
     for row, (title, rack, first, last) in enumerate(cases):
         s = np.arange(Y[first - 1] - 2 * P_T, Y[last - 1] + 2 * P_T, 0.05)
