@@ -5,6 +5,7 @@ The CLI only parses flags and calls these; tests call them directly.
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 from typing import Callable
@@ -148,11 +149,13 @@ def run_demo(data: Path, serve: bool = True, port: int = 8050,
              progress: Callable[[], Progress] | None = None) -> int:
     """Copy the committed demo plant's inbox into ``data`` and run the nightly job on it."""
     from sample_data import DEMO_PLANT
+    from sample_data.plant import restore_report_times
 
     inbox = Path(data) / "demo-inbox"
     if inbox.exists():
         shutil.rmtree(inbox)
     shutil.copytree(DEMO_PLANT / "inbox", inbox)
+    restore_report_times(inbox, json.loads((DEMO_PLANT / "truth.json").read_text(encoding="utf-8")))
     code = run_nightly(inbox, data, None, progress)
     if serve:
         from dashboard.app import serve as serve_dashboard

@@ -167,6 +167,21 @@ def generate_plant(out_dir: str | Path, n_sets: int, seed: int, hidden: Sequence
     return truth
 
 
+def restore_report_times(inbox: Path, truth: dict) -> None:
+    """Give the CMM files of a copied plant the times they were written with: the latest
+    measurement each holds, from truth.json. A git checkout or a copy stamps them now, and a
+    CALYPSO _chr.txt without its _hdr.txt is dated by its mtime (docs/formats.md), which would
+    put its rack's report after the rack's bench runs (and those runs pending)."""
+    latest: dict[str, datetime] = {}
+    for rack in truth["racks"].values():
+        for report in rack["reports"]:
+            when = datetime.fromisoformat(report["measured_at"])
+            latest[report["file"]] = max(when, latest.get(report["file"], when))
+    for name, when in latest.items():
+        if (inbox / name).exists():
+            set_mtime(inbox / name, when)
+
+
 def _prepare(inbox: Path, overwrite: bool) -> None:
     if inbox.exists() and any(inbox.iterdir()):
         if not overwrite:
