@@ -3,7 +3,7 @@
     python benchmarks/bench_dask.py [--sets 30] [--model multibody] [--repeat 2]
 
 Generates a plant, ingests it, then computes every run with ``--model`` (the
-multibody model by default, ~0.3 s CPU a run, the stage's expensive model) in
+multibody model by default, ~1.2 s CPU a run of 6,000 samples, the stage's expensive model) in
 each of these ways, side by side in this run, the predictions deleted before
 each: this process alone (the reference), the local process pool of 2, a
 LocalCluster of 1 worker and one of 2 (both started beforehand and warmed up on

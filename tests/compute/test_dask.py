@@ -21,7 +21,7 @@ from pipeline.cli import app
 from pipeline.explain import diagnose_all, model_errors, open_read_only, population_summary
 from sample_data.plant import generate_plant
 
-MULTIBODY_SETS = ["GS26-00001"]                 # the multibody model takes ~0.3 s CPU a run
+MULTIBODY_SETS = ["GS26-00001"]                 # the multibody model takes ~1 s CPU a run of this plant
 HIDDEN = ("pinion_runout",)                      # so the diagnosis has an effect to find
 
 
