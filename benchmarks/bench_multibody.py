@@ -37,19 +37,15 @@ from pipeline.physics.multibody.equilibrium import FREE, balance, contact_set, c
 from pipeline.physics.multibody.model import _STEP_CAP, start_poses  # noqa: E402
 from pipeline.physics.multibody.rack_flanks import rack_flank_planes  # noqa: E402
 from pipeline.physics.multibody.solver import newton  # noqa: E402
+from sample_data.racks import scattered_rack  # noqa: E402
 
 PRODUCT_FILE = Path(__file__).parents[1] / "tests" / "data" / "products" / "RP7-M20.toml"
 TARGET_S = 1.0
 
 
 def production_rack(product, seed: int = 7) -> RackGeometry:
-    rng = np.random.default_rng(seed)
-    base = RackGeometry.perfect(product)
-    n = base.n_spaces
-    return base.with_changes(
-        helix_l_deg=base.helix_l_deg + rng.normal(0, 0.008, n), helix_r_deg=base.helix_r_deg + rng.normal(0, 0.008, n),
-        press_l_deg=base.press_l_deg + rng.normal(0, 0.033, n), press_r_deg=base.press_r_deg + rng.normal(0, 0.033, n),
-        pitch_um=np.r_[0.0, rng.normal(0, 2.6, n - 1)], overball_dev_mm=rng.normal(0, 0.0027, n))
+    """The benchmark's rack: production CMM scatter (sample_data.racks.SPACE_SCATTER), seed 7."""
+    return scattered_rack(product, np.random.default_rng(seed))
 
 
 def best_time(call, repeat: int) -> tuple[float, float]:

@@ -95,6 +95,21 @@ class TrueRack:
                 "true": {k: [round(float(x), 7) for x in v] for k, v in arrays.items()}}
 
 
+def scattered_rack(product: Product, rng: np.random.Generator, sigma: dict = SPACE_SCATTER) -> RackGeometry:
+    """The perfect rack with every space's helix, pressure angle, pitch and over-ball deviating
+    independently by σ of its kind (``sigma``, keys as :data:`SPACE_SCATTER`): a rack of one
+    production spread, without the batch and rack offsets of :func:`make_rack`."""
+    base = RackGeometry.perfect(product)
+    n = base.n_spaces
+    return base.with_changes(
+        helix_l_deg=base.helix_l_deg + rng.normal(0, sigma["HELIX"], n),
+        helix_r_deg=base.helix_r_deg + rng.normal(0, sigma["HELIX"], n),
+        press_l_deg=base.press_l_deg + rng.normal(0, sigma["PRESS"], n),
+        press_r_deg=base.press_r_deg + rng.normal(0, sigma["PRESS"], n),
+        pitch_um=np.r_[0.0, rng.normal(0, sigma["PITCH"], n - 1)],     # space 01 has no predecessor
+        overball_dev_mm=rng.normal(0, sigma["OVERBALL"], n))
+
+
 def make_rack(product: Product, serial: str, batch: Batch, rng: np.random.Generator) -> TrueRack:
     """One true rack of ``batch``."""
     n = product.rack.tooth_spaces

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 
 from pipeline.ingest.product import read_product
-from pipeline.physics.geometry import RackGeometry
 from pipeline.physics.multibody.contact import (CHORD_FACET_MM, RACK_PINION_STIFFNESS_N_PER_MM, REACH_ROLL,
                                                 flank_stiffness, penetration_gradient)
 from pipeline.physics.multibody.equilibrium import (ROLL, S, THETA, W, balance, contact_set, contact_state,
@@ -14,21 +13,19 @@ from pipeline.physics.multibody.equilibrium import (ROLL, S, THETA, W, balance, 
 from pipeline.physics.multibody.flank_line import face_pieces, loaded_intervals
 from pipeline.physics.multibody.pinion_surface import pinion_flanks
 from pipeline.physics.multibody.rack_flanks import rack_flank_planes
+from sample_data.racks import scattered_rack
 
 PRODUCT = read_product(Path(__file__).parents[1] / "data" / "products" / "RP7-M20.toml")
-PERFECT = RackGeometry.perfect(PRODUCT)
 FLANKS = pinion_flanks(PRODUCT)
 K_FLANK = flank_stiffness(RACK_PINION_STIFFNESS_N_PER_MM, PRODUCT.rack.face_width_mm, CHORD_FACET_MM)
 
 
+#: Two to three times production scatter, so that the flanks meet their planes in every way.
+WIDE_SCATTER = {"HELIX": 0.02, "PRESS": 0.1, "PITCH": 4.0, "OVERBALL": 0.004}
+
+
 def _rack(seed):
-    """A production-like rack: helix, pressure angle, pitch and over-ball scattered."""
-    rng = np.random.default_rng(seed)
-    n = PERFECT.n_spaces
-    return PERFECT.with_changes(
-        helix_r_deg=26 + rng.normal(0, 0.02, n), helix_l_deg=26 + rng.normal(0, 0.02, n),
-        press_r_deg=20 + rng.normal(0, 0.1, n), press_l_deg=20 + rng.normal(0, 0.1, n),
-        pitch_um=rng.normal(0, 4, n), overball_dev_mm=rng.normal(0, 0.004, n))
+    return scattered_rack(PRODUCT, np.random.default_rng(seed), WIDE_SCATTER)
 
 
 def _flanks_at(seed, compression_mm=-2e-3):

@@ -22,6 +22,7 @@ from pipeline.physics.multibody import MultibodyModel, MultibodyResult
 from pipeline.physics.multibody.contact import CHORD_FACET_MM
 from pipeline.physics.prediction import Prediction
 from pipeline.physics.roll import BENCH_ROLL_PER_BODY_ROLL
+from sample_data.racks import scattered_rack
 
 PRODUCT = read_product(Path(__file__).parents[1] / "data" / "products" / "RP7-M20.toml")
 PERFECT = RackGeometry.perfect(PRODUCT)
@@ -294,23 +295,13 @@ def test_no_prediction_outside_the_spaces_or_next_to_a_missing_value():
         assert np.isnan(values[[0, 2, 3, 4, 5]]).all() and np.isfinite(values[1])
 
 
-def _production_rack(seed):
-    """CMM scatter of a production rack (docs/performance.md, "Multibody model")."""
-    rng = np.random.default_rng(seed)
-    n = PERFECT.n_spaces
-    return PERFECT.with_changes(
-        helix_l_deg=26 + rng.normal(0, 0.008, n), helix_r_deg=26 + rng.normal(0, 0.008, n),
-        press_l_deg=20 + rng.normal(0, 0.033, n), press_r_deg=20 + rng.normal(0, 0.033, n),
-        pitch_um=np.r_[0.0, rng.normal(0, 2.6, n - 1)], overball_dev_mm=rng.normal(0, 0.0027, n))
-
-
 def test_newton_converges_everywhere_on_production_racks_because_of_its_line_search(monkeypatch):
     """Where a stiff rack rocks on one patch, plain capped Newton overshoots into the contacts
     it is about to close and cycles; the Armijo line search on the potential stops it."""
     import pipeline.physics.multibody.solver as solver
 
     kin = Kinematics.rack_drive(PRODUCT, stroke_mm=75.0, speed_mm_s=10.0, rate_hz=100.0)
-    racks = [_production_rack(seed) for seed in (0, 1)]
+    racks = [scattered_rack(PRODUCT, np.random.default_rng(seed)) for seed in (0, 1)]     # production CMM scatter
     model = MultibodyModel(PRODUCT)
     assert all(model.solve(rack, kin).converged.all() for rack in racks)
     monkeypatch.setattr(solver, "SEARCH_FROM", 10 ** 6)

@@ -136,14 +136,12 @@ def contact_set(planes: FlankPlanes, flanks: PinionFlanks, start: np.ndarray, re
 class ContactState:
     """The contact at Gauss nodes along the flanks' loaded intervals, flat arrays (n_node,).
 
-    row, flank: the node's position and pinion flank (as ContactSet); x_mm: its face-width
-    station; penetration δ (mm), force f (N, the node's weight of the line load), slope
-    df/dδ (N/mm) and ∂δ/∂(w, φ, θ, s).
+    row, flank: the node's position and pinion flank (as ContactSet); penetration δ (mm),
+    force f (N, the node's weight of the line load), slope df/dδ (N/mm) and ∂δ/∂(w, φ, θ, s).
     """
 
     row: np.ndarray
     flank: np.ndarray
-    x_mm: np.ndarray
     penetration_mm: np.ndarray
     force_N: np.ndarray
     slope_N_per_mm: np.ndarray
@@ -157,8 +155,8 @@ class ContactState:
             return np.broadcast_to(a, x_mm.shape).ravel()
 
         k = x_mm.shape[1]
-        return cls(np.repeat(row, k), np.repeat(flank, k), flat(x_mm), flat(penetration_mm),
-                   flat(force_N), flat(slope_N_per_mm), tuple(flat(g) for g in gradient))
+        return cls(np.repeat(row, k), np.repeat(flank, k), flat(penetration_mm), flat(force_N),
+                   flat(slope_N_per_mm), tuple(flat(g) for g in gradient))
 
 
 def flank_pose(contacts: ContactSet, pose: np.ndarray) -> FlankPose:
