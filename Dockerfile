@@ -16,5 +16,5 @@ ENV PATH="/opt/rackqc/.venv/bin:${PATH}" \
 VOLUME ["/data"]
 EXPOSE 8050
 # 0.0.0.0 needs authentication or rackqc refuses to start: basic auth with the users file
-# mounted as a secret (deploy/compose.yaml; add users with python -m dashboard.auth FILE NAME).
+# mounted as a secret (deploy/compose.yaml; add users with python -m rackqc.dashboard.auth FILE NAME).
 CMD ["rackqc", "serve", "--host", "0.0.0.0", "--port", "8050", "--auth-file", "/run/secrets/rackqc-users"]

@@ -18,13 +18,13 @@ import os
 
 import numpy as np
 
-from pipeline.ingest.product import read_product
-from pipeline.physics.analytical import AnalyticalModel
-from pipeline.physics.kinematics import Kinematics
-from sample_data import DEMO_PLANT
-
 # The multibody benchmark's production rack and timer (the script's folder is on sys.path).
 from bench_multibody import best_time, production_rack
+
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.sample_data import DEMO_PLANT
 
 LOOP_SETS = 200
 

@@ -25,6 +25,7 @@ import contextlib
 import os
 import shutil
 import statistics
+import sys
 import tempfile
 import time
 from datetime import datetime, timedelta
@@ -35,16 +36,18 @@ import pandas as pd
 import psutil
 from sqlalchemy import insert, select, update
 
-from dashboard import ids
-from dashboard.app import create_app
-from dashboard.headless import chromium, dom_id, serve_in_thread
-from db import models as m
-from db.engine import make_engine, upgrade
-from db.series import SeriesStore
-from pipeline.config import Settings
-from pipeline.quality.store import run_quality
-from pipeline.stages import run_ingest
-from sample_data.plant import generate_plant
+from rackqc.config import Settings
+from rackqc.dashboard import ids
+from rackqc.dashboard.app import create_app
+from rackqc.db import models as m
+from rackqc.db.engine import make_engine, upgrade
+from rackqc.db.series import SeriesStore
+from rackqc.pipeline.quality.run import run_quality
+from rackqc.pipeline.stages import run_ingest
+from rackqc.sample_data.plant import generate_plant
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the browser helpers live with the tests
+from headless import chromium, dom_id, serve_in_thread
 
 GEAR_SET_LIMIT_S = 1.5
 OVERVIEW_LIMIT_S = 2.0

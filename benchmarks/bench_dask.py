@@ -28,13 +28,13 @@ from pathlib import Path
 
 from sqlalchemy import delete
 
-from db import models
-from db.engine import make_engine, session_factory, upgrade
-from db.series import SeriesStore
-from pipeline.compute import compute, versions_for
-from pipeline.parallel import local_cluster
-from pipeline.stages import run_ingest
-from sample_data.plant import generate_plant
+from rackqc.db import models
+from rackqc.db.engine import make_engine, session_factory, upgrade
+from rackqc.db.series import SeriesStore
+from rackqc.pipeline.compute import compute, versions_for
+from rackqc.pipeline.parallel import local_cluster
+from rackqc.pipeline.stages import run_ingest
+from rackqc.sample_data.plant import generate_plant
 
 
 def forget(engine, series: SeriesStore) -> None:

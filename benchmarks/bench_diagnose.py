@@ -35,16 +35,16 @@ import time
 from datetime import datetime
 from pathlib import Path
 
-from pipeline.diagnose import diagnose, from_bench_run
-from pipeline.effects.builtin import BUILTIN_EFFECTS
-from pipeline.ingest.bench_csv import read_bench_csv
-from pipeline.ingest.bench_tdms import read_bench_tdms
-from pipeline.ingest.calypso import read_calypso
-from pipeline.ingest.dfq import read_dfq
-from pipeline.ingest.product import read_product
-from pipeline.physics.analytical import AnalyticalModel
-from pipeline.physics.geometry import RackGeometry
-from sample_data.plant import generate_plant
+from rackqc.domain.product import read_product
+from rackqc.effects.builtin import BUILTIN_EFFECTS
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.physics.geometry import RackGeometry
+from rackqc.pipeline.diagnose import diagnose, from_bench_run
+from rackqc.pipeline.ingest.bench_csv import read_bench_csv
+from rackqc.pipeline.ingest.bench_tdms import read_bench_tdms
+from rackqc.pipeline.ingest.calypso import read_calypso
+from rackqc.pipeline.ingest.dfq import read_dfq
+from rackqc.sample_data.plant import generate_plant
 
 TARGET_S = 0.3
 

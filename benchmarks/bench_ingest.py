@@ -27,9 +27,9 @@ from pathlib import Path
 import pyarrow.csv as pacsv
 from nptdms import TdmsFile
 
-from pipeline.ingest.dfq import read_dfq
-from pipeline.stages import run_ingest
-from sample_data.plant import generate_plant
+from rackqc.pipeline.ingest.dfq import read_dfq
+from rackqc.pipeline.stages import run_ingest
+from rackqc.sample_data.plant import generate_plant
 
 LIMIT = 2.0
 

@@ -28,23 +28,23 @@ from pathlib import Path  # noqa: E402
 
 import numpy as np  # noqa: E402
 
-from pipeline.ingest.product import read_product  # noqa: E402
-from pipeline.physics.geometry import RackGeometry  # noqa: E402
-from pipeline.physics.kinematics import Kinematics  # noqa: E402
-from pipeline.physics.multibody import MultibodyModel  # noqa: E402
-from pipeline.physics.multibody.contact import CHORD_FACET_MM  # noqa: E402
-from pipeline.physics.multibody.equilibrium import FREE, balance, contact_set, contact_state  # noqa: E402
-from pipeline.physics.multibody.model import _STEP_CAP, start_poses  # noqa: E402
-from pipeline.physics.multibody.rack_flanks import rack_flank_planes  # noqa: E402
-from pipeline.physics.multibody.solver import newton  # noqa: E402
-from sample_data.racks import scattered_rack  # noqa: E402
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.physics.geometry import RackGeometry
+from rackqc.physics.multibody import MultibodyModel
+from rackqc.physics.multibody.contact import CHORD_FACET_MM
+from rackqc.physics.multibody.equilibrium import FREE, balance, contact_set, contact_state
+from rackqc.physics.multibody.model import _STEP_CAP, start_poses
+from rackqc.physics.multibody.rack_flanks import rack_flank_planes
+from rackqc.physics.multibody.solver import newton
+from rackqc.sample_data.racks import scattered_rack
 
 PRODUCT_FILE = Path(__file__).parents[1] / "tests" / "data" / "products" / "RP7-M20.toml"
 TARGET_S = 1.0
 
 
 def production_rack(product, seed: int = 7) -> RackGeometry:
-    """The benchmark's rack: production CMM scatter (sample_data.racks.SPACE_SCATTER), seed 7."""
+    """The benchmark's rack: production CMM scatter (rackqc.sample_data.racks.SPACE_SCATTER), seed 7."""
     return scattered_rack(product, np.random.default_rng(seed))
 
 

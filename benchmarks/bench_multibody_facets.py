@@ -25,13 +25,13 @@ import argparse  # noqa: E402
 import math  # noqa: E402
 
 import numpy as np  # noqa: E402
-
 from bench_multibody import PRODUCT_FILE, TARGET_S, best_time, production_rack  # noqa: E402
-from pipeline.ingest.product import read_product  # noqa: E402
-from pipeline.physics.analytical import AnalyticalModel  # noqa: E402
-from pipeline.physics.geometry import RackGeometry  # noqa: E402
-from pipeline.physics.kinematics import Kinematics  # noqa: E402
-from pipeline.physics.multibody import MultibodyModel  # noqa: E402
+
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.physics.geometry import RackGeometry
+from rackqc.physics.multibody import MultibodyModel
 
 PRODUCT = read_product(PRODUCT_FILE)
 PERFECT = RackGeometry.perfect(PRODUCT)

@@ -6,7 +6,7 @@ A plant line makes about 2,000 gear sets a day (a rack-drive and a pinion-drive
 run each, about 4 % re-tested, every CMM report and the product file), and the
 nightly job must take them in under 10 minutes on 2 cores. For each N the
 benchmark generates (or reuses, from ``--plants``) a plant of N gear sets, copies
-its inbox into an empty store and runs ``python -m pipeline.cli nightly`` on it as
+its inbox into an empty store and runs ``python -m rackqc.cli nightly`` on it as
 a child process, as the plant's scheduler would. It prints the wall time as a
 ratio to the limit scaled to N (600 s × N / 2,000), the CPU time (of the
 nightly process, and of its whole process tree with the worker pools, sampled:
@@ -41,7 +41,7 @@ def plant_inbox(plants: Path, n_sets: int, seed: int) -> Path:
     """The inbox of a generated plant of ``n_sets``, generated once and reused."""
     out = plants / f"plant-{n_sets}-seed{seed}"
     if not (out / "truth.json").exists():
-        from sample_data.plant import generate_plant
+        from rackqc.sample_data.plant import generate_plant
 
         print(f"generating {n_sets} gear sets into {out} ...", flush=True)
         generate_plant(out, n_sets=n_sets, seed=seed, overwrite=True)
@@ -74,7 +74,7 @@ def run_nightly(inbox: Path, work: Path) -> dict:
     load_before = os.getloadavg()
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "pipeline.cli", "nightly", str(box), "--data", str(data)],
+    proc = subprocess.Popen([sys.executable, "-m", "rackqc.cli", "nightly", str(box), "--data", str(data)],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     stages: list[tuple[str, float]] = []
     lines: list[str] = []

@@ -24,12 +24,12 @@ from pathlib import Path
 import pyarrow.parquet as pq
 from sqlalchemy import select
 
-from db import models
-from db.engine import make_engine
-from db.series import SeriesStore
-from pipeline.quality.store import RUN_COLUMNS, run_quality
-from pipeline.stages import run_compute, run_ingest
-from sample_data.plant import generate_plant
+from rackqc.db import models
+from rackqc.db.engine import make_engine
+from rackqc.db.series import SeriesStore
+from rackqc.pipeline.quality.run import RUN_COLUMNS, run_quality
+from rackqc.pipeline.stages import run_compute, run_ingest
+from rackqc.sample_data.plant import generate_plant
 
 LIMIT = 2.0
 

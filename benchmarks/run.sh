@@ -10,7 +10,7 @@ cd "$(dirname "$0")/.."
 PY="${PYTHON:-}"
 for candidate in .venv/bin/python "${VIRTUAL_ENV:-.venv}/bin/python" python3; do
     [[ -n "$PY" ]] && break
-    "$candidate" -c "import pipeline.stages" 2>/dev/null && PY="$candidate"
+    "$candidate" -c "import rackqc.pipeline.stages" 2>/dev/null && PY="$candidate"
 done
 [[ -n "$PY" ]] || { echo "no Python with rackqc installed: activate its venv or set PYTHON" >&2; exit 1; }
 

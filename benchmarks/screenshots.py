@@ -11,15 +11,18 @@ from __future__ import annotations
 
 import argparse
 import shutil
+import sys
 import tempfile
 import time
 from pathlib import Path
 
-from dashboard import ids
-from dashboard.app import create_app
-from dashboard.headless import chromium, dom_id, serve_in_thread, trace_names
-from pipeline.config import Settings
-from pipeline.stages import run_demo
+from rackqc.cli.demo import run_demo
+from rackqc.config import Settings
+from rackqc.dashboard import ids
+from rackqc.dashboard.app import create_app
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the browser helpers live with the tests
+from headless import chromium, dom_id, serve_in_thread, trace_names
 
 SERIAL = "GS26-00002"
 WIDTH = 1400
@@ -64,7 +67,7 @@ def main() -> None:
     args.out.mkdir(parents=True, exist_ok=True)
     work = Path(tempfile.mkdtemp(prefix="rackqc-screenshots-"))
     try:
-        run_demo(work / "data", serve=False)
+        run_demo(work / "data")
         app = create_app(Settings.load(data_dir=work / "data"), cache_dir=work / "cache")
         with serve_in_thread(app) as url, chromium(width=WIDTH, height=1000) as driver:
             driver.get(url + "/")

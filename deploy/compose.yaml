@@ -2,7 +2,7 @@
 # dashboard, all but PostgreSQL from the image of ../Dockerfile. Walk-through: docs/deploy.md.
 #
 #   cp deploy/env.example deploy/.env          # then set RACKQC_PG_PASSWORD and RACKQC_INBOX in it
-#   python -m dashboard.auth deploy/users alice  # dashboard users (hashes only)
+#   python -m rackqc.dashboard.auth deploy/users alice  # dashboard users (hashes only)
 #   docker compose -f deploy/compose.yaml up -d --build
 #   docker compose -f deploy/compose.yaml run --rm nightly   # what deploy/crontab runs every night
 name: rackqc

@@ -17,21 +17,21 @@ import pandas as pd
 import pytest
 from sqlalchemy import delete, select
 
-from db import models
-from db.engine import make_engine, session_factory
-from db.series import SeriesStore
-from pipeline.ingest.bench_csv import read_bench_csv
-from pipeline.ingest.bench_tdms import read_bench_tdms
-from pipeline.ingest.calypso import read_calypso
-from pipeline.ingest.dfq import read_dfq
-from pipeline.ingest.product import Product, read_product
-from pipeline.physics.analytical import AnalyticalModel
-from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.kinematics import Kinematics
-from pipeline.stages import run_compute, run_ingest
-from sample_data.plant import generate_plant
-from sample_data.racks import characteristics
-from sample_data.writers import RackMeasurement, write_dfq
+from rackqc.db import models
+from rackqc.db.engine import make_engine, session_factory
+from rackqc.db.series import SeriesStore
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import Product, read_product
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.physics.geometry import RackGeometry
+from rackqc.pipeline.ingest.bench_csv import read_bench_csv
+from rackqc.pipeline.ingest.bench_tdms import read_bench_tdms
+from rackqc.pipeline.ingest.calypso import read_calypso
+from rackqc.pipeline.ingest.dfq import read_dfq
+from rackqc.pipeline.stages import run_compute, run_ingest
+from rackqc.sample_data.plant import generate_plant
+from rackqc.sample_data.racks import characteristics
+from rackqc.sample_data.writers import RackMeasurement, write_dfq
 
 N_SETS, SEED = 6, 1
 PRODUCT_FILE = "products/RP7-M20.toml"

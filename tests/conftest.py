@@ -18,7 +18,7 @@ from sqlalchemy import Engine, text
 from sqlalchemy.engine import make_url
 from sqlalchemy.orm import Session
 
-from db.engine import make_engine, session_factory, upgrade
+from rackqc.db.engine import make_engine, session_factory, upgrade
 
 PG_URL_VAR = "RACKQC_TEST_PG_URL"
 

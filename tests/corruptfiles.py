@@ -6,7 +6,7 @@ encoding, a field or line dropped or repeated, a number replaced by NaN, inf or
 a huge value. :func:`variants` draws them with hypothesis; :func:`outcome` feeds
 one to a reader and checks the only two acceptable answers: a clear
 :class:`ReadError`, or a record that keeps the contract (finite values within
-:data:`~pipeline.ingest.limits.MAX_MAGNITUDE`, time increasing, keys known).
+:data:`~rackqc.domain.limits.MAX_MAGNITUDE`, time increasing, keys known).
 """
 
 from __future__ import annotations
@@ -19,15 +19,16 @@ from pathlib import Path
 import numpy as np
 from hypothesis import strategies as st
 
-from pipeline.ingest.bench_csv import read_bench_csv
-from pipeline.ingest.bench_tdms import read_bench_tdms
-from pipeline.ingest.calypso import read_calypso
-from pipeline.ingest.dfq import read_dfq
-from pipeline.ingest.errors import ReadError
-from pipeline.ingest.keymap import CONTRACT_KEY
-from pipeline.ingest.limits import MAX_MAGNITUDE
-from pipeline.ingest.product import Product, read_product
-from pipeline.ingest.records import BenchRun, CmmReport
+from rackqc.domain.errors import ReadError
+from rackqc.domain.limits import MAX_MAGNITUDE
+from rackqc.domain.product import Product, read_product
+from rackqc.domain.records import BenchRun, CmmReport
+from rackqc.pipeline.ingest.bench_csv import read_bench_csv
+from rackqc.pipeline.ingest.bench_tdms import read_bench_tdms
+from rackqc.pipeline.ingest.calypso import read_calypso
+from rackqc.pipeline.ingest.dfq import read_dfq
+from rackqc.pipeline.ingest.keymap import CONTRACT_KEY
+
 from plantfiles import DATA
 
 

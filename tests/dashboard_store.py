@@ -12,7 +12,7 @@ SEED = 7
 
 def ingest_copy(inbox: Path, data: Path, db: str | None = None, nightly: bool = False) -> Path:
     """Ingest a copy of ``inbox`` (ingestion moves its files away) into the store at ``data`` and ``db``."""
-    from pipeline.stages import run_ingest, run_nightly
+    from rackqc.pipeline.stages import run_ingest, run_nightly
 
     copy = data / "inbox"
     shutil.copytree(inbox, copy)

@@ -7,7 +7,7 @@ from pathlib import Path
 from sqlalchemy import create_engine, func, select
 from sqlalchemy.orm import Session
 
-from db import models
+from rackqc.db import models
 
 DATA = Path(__file__).resolve().parent / "data"
 EXAMPLES = [p for d in ("products", "cmm", "bench") for p in sorted((DATA / d).iterdir())]

@@ -17,11 +17,12 @@ import pandas as pd
 import pytest
 from sqlalchemy import text
 
+from rackqc.db.engine import make_engine
+from rackqc.domain.product import read_product
+from rackqc.pipeline.stages import run_nightly
+from rackqc.sample_data.plant import generate_plant
+
 from computeplant import PRODUCT_FILE, remeasurement, report_time
-from db.engine import make_engine
-from pipeline.ingest.product import read_product
-from pipeline.stages import run_nightly
-from sample_data.plant import generate_plant
 
 N_SETS, SEED = 8, 4
 #: Its bench files are withheld: the rack is measured, the gear set never tested.
@@ -74,7 +75,7 @@ def build_plant(out: Path) -> dict:
 @pytest.fixture(scope="session", params=["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)])
 def quality_store(request, tmp_path_factory):
     """The plant after ``run_nightly``; tests may rerun stages but must leave it as they found it."""
-    from conftest import _fresh_pg_database   # tests/conftest.py: a database of its own, dropped after
+    from conftest import _fresh_pg_database  # tests/conftest.py: a database of its own, dropped after
 
     out = tmp_path_factory.mktemp(f"quality_plant_{request.param}")
     truth = build_plant(out)

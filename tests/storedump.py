@@ -6,7 +6,7 @@ every table the schema has (so stages added later, such as quality, are
 compared too), without what legitimately differs between two runs of the same
 night: surrogate keys (a rolled-back PostgreSQL sequence skips numbers), clock times,
 and the folders the runs happened to live in. Input hashes are compared: they name
-their inputs by content (pipeline.compute.inputs.report_key), so they must not
+their inputs by content (rackqc.pipeline.compute.inputs.report_key), so they must not
 differ when only the ids do.
 """
 
@@ -20,7 +20,7 @@ from pathlib import Path
 from sqlalchemy import DateTime, MetaData, create_engine, select, text
 from sqlalchemy.engine import make_url
 
-from db import models
+from rackqc.db import models
 
 #: Columns that hold when something ran, not what it found.
 CLOCK_COLUMNS = {"created_at", "computed_at", "finished_at", "graded_at"}

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 from sqlalchemy.engine import make_url
 
-from db.engine import make_engine
-from pipeline.config import Settings
+from rackqc.config import Settings
+from rackqc.db.engine import make_engine
 
 
 @pytest.fixture(autouse=True)

@@ -2,9 +2,9 @@
 
 from sqlalchemy import func, select
 
-from db import models
-from db.engine import make_engine, session_factory
-from pipeline.stages import run_demo
+from rackqc.cli.demo import run_demo
+from rackqc.db import models
+from rackqc.db.engine import make_engine, session_factory
 
 
 def test_the_demo_predicts_every_bench_run_of_its_plant(monkeypatch, tmp_path):
@@ -12,7 +12,7 @@ def test_the_demo_predicts_every_bench_run_of_its_plant(monkeypatch, tmp_path):
     # by its file time, and must still come before its rack's bench runs.
     monkeypatch.delenv("RACKQC_DB", raising=False)
     monkeypatch.chdir(tmp_path)
-    assert run_demo(tmp_path / "data", serve=False) == 0
+    assert run_demo(tmp_path / "data") == 0
     sessions = session_factory(make_engine(f"sqlite:///{tmp_path / 'data' / 'rackqc.sqlite'}"))
     with sessions() as session:
         runs = session.scalar(select(func.count()).select_from(models.BenchRun))

@@ -18,8 +18,8 @@ import pytest
 import typer
 import yaml
 
-from dashboard.auth import AuthRequired, add_user, auth_from, check_bind
-from pipeline.cli import app
+from rackqc.cli import app
+from rackqc.dashboard.auth import AuthRequired, add_user, auth_from, check_bind
 
 ROOT = Path(__file__).resolve().parents[1]
 COMPOSE = yaml.safe_load((ROOT / "deploy" / "compose.yaml").read_text(encoding="utf-8"))

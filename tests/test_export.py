@@ -11,11 +11,12 @@ import pytest
 from sqlalchemy import select
 from typer.testing import CliRunner
 
+from rackqc.cli import app
+from rackqc.db import models
+from rackqc.pipeline.compute import versions_for
+from rackqc.read.export import UnknownGearSet, run_export
+
 from computeplant import generated_plant, inbox, store, truth  # noqa: F401 - fixtures
-from db import models
-from pipeline.cli import app
-from pipeline.compute import versions_for
-from pipeline.export import UnknownGearSet, run_export
 
 SERIAL = "GS26-00001"
 MOTION = ["time [s]", "rack_position [mm]", "direction"]

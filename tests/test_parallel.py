@@ -1,9 +1,9 @@
-"""pipeline.parallel.windowed_map: in order, and never more than two windows handed out."""
+"""rackqc.pipeline.parallel.windowed_map: in order, and never more than two windows handed out."""
 
 from concurrent.futures import ThreadPoolExecutor
 
-from pipeline.ingest.run import _InProcess
-from pipeline.parallel import windowed_map
+from rackqc.pipeline.ingest.run import _InProcess
+from rackqc.pipeline.parallel import windowed_map
 
 
 def test_windowed_map_keeps_the_order_and_at_most_two_windows_in_hand():

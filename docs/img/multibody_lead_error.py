@@ -20,12 +20,12 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from pipeline.ingest.product import read_product  # noqa: E402
-from pipeline.physics.analytical import AnalyticalModel  # noqa: E402
-from pipeline.physics.geometry import RackGeometry  # noqa: E402
-from pipeline.physics.kinematics import Kinematics  # noqa: E402
-from pipeline.physics.multibody import MultibodyModel  # noqa: E402
-from pipeline.physics.multibody.contact import RACK_PINION_STIFFNESS_N_PER_MM as K_SEED  # noqa: E402
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.physics.geometry import RackGeometry
+from rackqc.physics.multibody import MultibodyModel
+from rackqc.physics.multibody.contact import RACK_PINION_STIFFNESS_N_PER_MM as K_SEED
 
 ROOT = Path(__file__).parents[2]
 PRODUCT = read_product(ROOT / "tests" / "data" / "products" / "RP7-M20.toml")

@@ -17,15 +17,24 @@ import pytest
 from sqlalchemy import delete, select
 from typer.testing import CliRunner
 
-from computeplant import (PRODUCT_FILE, expected_prediction, rack_rows, remeasurement, report_time, rms_after_offset,
-                          run_truth, used_report)
-from db import models
-from db.engine import make_engine, session_factory
-from pipeline.cli import app
-from pipeline.compute import EXIT_PREDICTION_ERRORS, versions_for
-from pipeline.compute.models import REGISTRY, ModelUnavailable
-from pipeline.physics.analytical import AnalyticalModel
-from pipeline.stages import run_nightly
+from rackqc.cli import app
+from rackqc.db import models
+from rackqc.db.engine import make_engine, session_factory
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.pipeline.compute import EXIT_PREDICTION_ERRORS, versions_for
+from rackqc.pipeline.compute.models import REGISTRY, ModelUnavailable
+from rackqc.pipeline.stages import run_nightly
+
+from computeplant import (
+    PRODUCT_FILE,
+    expected_prediction,
+    rack_rows,
+    remeasurement,
+    report_time,
+    rms_after_offset,
+    run_truth,
+    used_report,
+)
 
 TESTS = ("rack_drive", "pinion_drive")
 #: What each test records, hence what is predicted and summarised.
@@ -318,11 +327,11 @@ def test_nightly_computes_the_analytical_model_after_ingestion(inbox, store, tmp
 
 
 def test_a_model_that_cannot_be_imported_says_so(monkeypatch, inbox, store):
-    monkeypatch.setitem(REGISTRY, "multibody", "pipeline.physics.no_such_model:MultibodyModel")
+    monkeypatch.setitem(REGISTRY, "multibody", "rackqc.physics.no_such_model:MultibodyModel")
     specs, left_out = versions_for("all")
     assert [s.name for s in specs] == ["analytical"]
     assert "model 'multibody' is not available" in left_out["multibody"]
-    assert "pipeline.physics.no_such_model" in left_out["multibody"]
+    assert "rackqc.physics.no_such_model" in left_out["multibody"]
     with pytest.raises(ModelUnavailable, match="ModuleNotFoundError"):
         versions_for("multibody")
 

@@ -14,9 +14,9 @@ import pytest
 from sqlalchemy import select
 from sqlalchemy.orm import aliased
 
-from db import models as m
-from db.engine import make_engine
-from pipeline.stages import run_nightly
+from rackqc.db import models as m
+from rackqc.db.engine import make_engine
+from rackqc.pipeline.stages import run_nightly
 
 #: Ingested first into the second store, the rest a night later: other CMM files first, other gear sets first.
 FIRST_NIGHT = ("products/*", "cmm/CMM4_*", "cmm/RP7-M20_RK26-00004_*", "bench/GS26-0000[456]_*")

@@ -15,11 +15,12 @@ import pytest
 from distributed import Client, LocalCluster, get_task_stream
 from typer.testing import CliRunner
 
+from rackqc.cli import app
+from rackqc.pipeline import parallel
+from rackqc.read.explain import diagnose_all, model_errors, open_read_only, population_summary
+from rackqc.sample_data.plant import generate_plant
+
 from computeplant import Store
-from pipeline import parallel
-from pipeline.cli import app
-from pipeline.explain import diagnose_all, model_errors, open_read_only, population_summary
-from sample_data.plant import generate_plant
 
 MULTIBODY_SETS = ["GS26-00001"]                 # the multibody model takes ~1 s CPU a run of this plant
 HIDDEN = ("pinion_runout",)                      # so the diagnosis has an effect to find

@@ -9,9 +9,9 @@ import time
 from sqlalchemy import event, select
 from sqlalchemy.orm import Session
 
-from db import models
-from db.series import STALE_AFTER_S, SeriesStore
-from pipeline.compute.run import BATCH
+from rackqc.db import models
+from rackqc.db.series import STALE_AFTER_S, SeriesStore
+from rackqc.pipeline.compute.run import BATCH
 
 
 def test_no_prediction_row_commits_before_its_file_is_synced(inbox, store, monkeypatch):

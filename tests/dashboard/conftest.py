@@ -6,8 +6,9 @@ from pathlib import Path
 
 import pytest
 
+from rackqc.sample_data.plant import generate_plant
+
 from dashboard_store import HIDDEN, N_SETS, SEED, ingest_copy
-from sample_data.plant import generate_plant
 
 
 @pytest.fixture(scope="session")

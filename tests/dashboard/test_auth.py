@@ -7,8 +7,8 @@ import base64
 import pytest
 from typer.testing import CliRunner
 
-from dashboard.auth import AuthRequired, BasicAuth, ProxyHeaderAuth, add_user, auth_from, check_bind
-from pipeline.cli import app as cli
+from rackqc.cli import app as cli
+from rackqc.dashboard.auth import AuthRequired, BasicAuth, ProxyHeaderAuth, add_user, auth_from, check_bind
 
 
 @pytest.mark.parametrize("host", ["127.0.0.1", "localhost", "::1", "127.0.0.2"])
@@ -50,8 +50,8 @@ def _basic(user: str, password: str) -> dict:
 
 @pytest.fixture
 def app_with(plant_store, tmp_path):
-    from dashboard.app import create_app
-    from pipeline.config import Settings
+    from rackqc.config import Settings
+    from rackqc.dashboard.app import create_app
 
     def make(auth):
         app = create_app(Settings.load(data_dir=plant_store), auth=auth, cache_dir=tmp_path / "cache")

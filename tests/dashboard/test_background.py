@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 import time
 
-from dashboard.cache import BACKGROUND_NICE, background_manager
+from rackqc.dashboard.cache import BACKGROUND_NICE, background_manager
 
 
 def test_a_background_job_runs_at_lower_priority(tmp_path):

@@ -7,8 +7,9 @@ import shutil
 
 import pytest
 
-from dashboard import ids
-from dashboard.headless import CHROMEDRIVER, CHROMIUM, console_errors, dom_id, trace_names
+from rackqc.dashboard import ids
+
+from headless import CHROMEDRIVER, CHROMIUM, console_errors, dom_id, trace_names
 
 pytestmark = [pytest.mark.browser,
               pytest.mark.skipif(not (shutil.which(CHROMIUM) and shutil.which(CHROMEDRIVER)),
@@ -21,9 +22,10 @@ TIMEOUT_S = 120
 
 @pytest.fixture(scope="module")
 def app_url(plant_store, tmp_path_factory):
-    from dashboard.app import create_app
-    from dashboard.headless import serve_in_thread
-    from pipeline.config import Settings
+    from rackqc.config import Settings
+    from rackqc.dashboard.app import create_app
+
+    from headless import serve_in_thread
 
     app = create_app(Settings.load(data_dir=plant_store), cache_dir=tmp_path_factory.mktemp("dashboard-cache"))
     with serve_in_thread(app) as url:
@@ -32,7 +34,7 @@ def app_url(plant_store, tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def browser():
-    from dashboard.headless import chromium
+    from headless import chromium
 
     with chromium() as driver:
         yield driver

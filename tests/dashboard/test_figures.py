@@ -7,8 +7,8 @@ import pandas as pd
 import plotly.graph_objects as go
 import pytest
 
-from dashboard import figures
-from dashboard.downsample import downsample
+from rackqc.dashboard import figures
+from rackqc.dashboard.downsample import downsample
 
 
 def run_frame(n: int = 12_000, sources=("measured", "analytical")) -> pd.DataFrame:
@@ -212,6 +212,7 @@ def test_figure_frame_round_trips_plotted_data_with_axis_titles():
     # Plotly 6 sends numeric arrays typed ({"dtype", "bdata"}); the export decodes them.
     typed = go.Figure(go.Scatter(x=np.arange(3.0), y=np.arange(3.0) * 2)).to_plotly_json()
     import json
+
     import plotly.io as pio
 
     data = json.loads(pio.to_json(typed))

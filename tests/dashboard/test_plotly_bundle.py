@@ -10,7 +10,7 @@ import plotly.graph_objects as go
 from plotly.basedatatypes import BaseTraceType
 from plotly.offline import get_plotlyjs_version
 
-import dashboard
+from rackqc import dashboard
 
 BUNDLE = Path(dashboard.__file__).parent / "assets" / "plotly-basic.min.js"
 BASIC_TRACES = {"scatter", "bar", "pie"}

@@ -5,16 +5,17 @@ from __future__ import annotations
 from datetime import date, datetime
 
 import pytest
+from conftest import _fresh_pg_database
 from sqlalchemy import insert, inspect, text
 from sqlalchemy.exc import DBAPIError
 
-from conftest import _fresh_pg_database
+from rackqc.config import Settings
+from rackqc.db import models as m
+from rackqc.db.engine import make_engine, upgrade
+from rackqc.read import gearset, queries
+from rackqc.read.database import Store
+
 from dashboard_store import N_SETS, ingest_copy
-from dashboard import gearset, queries
-from dashboard.store import Store
-from db import models as m
-from db.engine import make_engine, upgrade
-from pipeline.config import Settings
 
 INJECTIONS = ["'; DROP TABLE gear_sets; --", "%", "_", "GS%", "' OR '1'='1", "\" OR 1=1 --", "\\", "GS26-0000%",
               "'); DELETE FROM bench_runs; --", "ＧＳ", "x' UNION SELECT serial, serial FROM gear_sets --"]

@@ -1,4 +1,4 @@
-"""The migrations build exactly the schema of db.models, once, on SQLite and PostgreSQL."""
+"""The migrations build exactly the schema of rackqc.db.models, once, on SQLite and PostgreSQL."""
 
 from __future__ import annotations
 
@@ -12,9 +12,9 @@ from alembic.runtime.migration import MigrationContext
 from alembic.script import ScriptDirectory
 from sqlalchemy import Engine, inspect, select
 
-from db import models
-from db.engine import make_engine, upgrade
-from db.migrate import CONTEXT_OPTIONS, alembic_config, migration_transaction
+from rackqc.db import models
+from rackqc.db.engine import make_engine, upgrade
+from rackqc.db.migrate import CONTEXT_OPTIONS, alembic_config, migration_transaction
 
 HEAD = ScriptDirectory.from_config(alembic_config()).get_current_head()
 
@@ -62,7 +62,7 @@ def test_upgrade_twice_is_a_no_op(engine, session):
 # ``context`` and ``op`` are process-wide.
 _MIGRATE_AT = """
 import sys, time
-from db.engine import make_engine, upgrade
+from rackqc.db.engine import make_engine, upgrade
 url, at = sys.argv[1], float(sys.argv[2])
 engine = make_engine(url)
 time.sleep(max(0.0, at - time.time()))
@@ -108,7 +108,7 @@ def test_quality_views_come_and_go_with_their_migration(engine):
     """0003 creates the statistics views with its tables; going back to 0002 drops both, and up again."""
     from importlib import import_module
 
-    quality = import_module("db.migrations.versions.0003_quality")
+    quality = import_module("rackqc.db.migrations.versions.0003_quality")
     assert set(inspect(engine).get_view_names()) == set(quality.VIEW_ORDER)
     with engine.connect() as conn:
         for view in quality.VIEW_ORDER:   # every view compiles and runs on an empty store

@@ -12,9 +12,9 @@ import pyarrow.dataset as ds
 import pyarrow.parquet as pq
 import pytest
 
-from db import series
-from db.series import SeriesStore, run_key
-from pipeline.ingest.records import CHANNEL_UNITS
+from rackqc.db import series
+from rackqc.db.series import SeriesStore, run_key
+from rackqc.domain.records import CHANNEL_UNITS
 
 SHA = "0123456789abcdef" * 4
 

@@ -12,13 +12,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from db.series import STALE_AFTER_S, SeriesStore
+from rackqc.db.series import STALE_AFTER_S, SeriesStore
 
 # A writer that stops after each file's bytes are out, before the rename, until told to go on.
 PAUSED_WRITER = """
 import sys
 import numpy as np
-from db import series
+from rackqc.db import series
 
 real = series.pq.write_table
 def paused(table, where, **options):

@@ -9,8 +9,8 @@ from sqlalchemy import Engine, delete, event, func, select, text
 from sqlalchemy.exc import IntegrityError, OperationalError
 from sqlalchemy.orm import Session
 
-from db import models
-from db.engine import make_engine, session_factory, upgrade
+from rackqc.db import models
+from rackqc.db.engine import make_engine, session_factory, upgrade
 
 T0 = datetime(2026, 11, 30, 9, 7, 0, 123456)
 T1 = datetime(2026, 11, 30, 9, 8, 30, 654321)

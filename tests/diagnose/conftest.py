@@ -20,18 +20,18 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.diagnose import RunData, from_bench_run, out_of_sample_error
-from pipeline.diagnose.rundata import SHORT_NAMES
-from pipeline.effects.builtin import BUILTIN_EFFECTS
-from pipeline.ingest.bench_csv import read_bench_csv
-from pipeline.ingest.bench_tdms import read_bench_tdms
-from pipeline.ingest.calypso import read_calypso
-from pipeline.ingest.dfq import read_dfq
-from pipeline.ingest.product import Product, read_product
-from pipeline.physics.analytical import AnalyticalModel
-from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.prediction import Prediction
-from sample_data.plant import generate_plant
+from rackqc.domain.product import Product, read_product
+from rackqc.effects.builtin import BUILTIN_EFFECTS
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.physics.geometry import RackGeometry
+from rackqc.physics.prediction import Prediction
+from rackqc.pipeline.diagnose import RunData, from_bench_run, out_of_sample_error
+from rackqc.pipeline.diagnose.rundata import SHORT_NAMES
+from rackqc.pipeline.ingest.bench_csv import read_bench_csv
+from rackqc.pipeline.ingest.bench_tdms import read_bench_tdms
+from rackqc.pipeline.ingest.calypso import read_calypso
+from rackqc.pipeline.ingest.dfq import read_dfq
+from rackqc.sample_data.plant import generate_plant
 
 SEED_VAR = "RACKQC_TEST_SEED"
 SESSION_SEED = int(os.environ[SEED_VAR]) if os.environ.get(SEED_VAR) else secrets.randbits(32)

@@ -1,4 +1,4 @@
-"""How small an effect the diagnosis can size: the standard errors behind sample_data/hidden.py.
+"""How small an effect the diagnosis can size: the standard errors behind rackqc/sample_data/hidden.py.
 
     python tests/diagnose/floor_report.py [--sets 12] [--seed 1] [--detection]
 
@@ -23,13 +23,13 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-
 from conftest import read_cases
-from pipeline.diagnose import diagnose, out_of_sample_error
-from pipeline.diagnose.rundata import SHORT_NAMES
-from pipeline.effects.base import EffectContext
-from pipeline.effects.builtin import BUILTIN_EFFECTS, for_product
-from sample_data.plant import generate_plant
+
+from rackqc.effects.base import EffectContext
+from rackqc.effects.builtin import BUILTIN_EFFECTS, for_product
+from rackqc.pipeline.diagnose import diagnose, out_of_sample_error
+from rackqc.pipeline.diagnose.rundata import SHORT_NAMES
+from rackqc.sample_data.plant import generate_plant
 
 PER_TOOTH = {"pinion_pitch", "pinion_helix"}
 

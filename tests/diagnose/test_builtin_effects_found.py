@@ -16,7 +16,7 @@ No run is exempt. The same runs against the true rack geometry (a CMM without
 scatter) check the method itself: every amplitude within 5 %.
 
 The generator's effect sizes are chosen so that this holds at
-every mesh phase (sample_data/hidden.py; docs/diagnosis.md, "How small an effect
+every mesh phase (rackqc/sample_data/hidden.py; docs/diagnosis.md, "How small an effect
 it can find"); what lies below that floor is tested as a limit in
 test_detection_limit.py.
 """
@@ -25,8 +25,8 @@ from __future__ import annotations
 
 import pytest
 
-from pipeline.diagnose import diagnose
-from pipeline.effects.builtin import BUILTIN_EFFECTS
+from rackqc.effects.builtin import BUILTIN_EFFECTS
+from rackqc.pipeline.diagnose import diagnose
 
 N_SETS = 3
 

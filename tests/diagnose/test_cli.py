@@ -11,9 +11,10 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from pipeline.cli import app
-from pipeline.explain import CANDIDATE_KEYS, CHANNEL_KEYS, UNEXPLAINED_KEYS
-from sample_data.plant import generate_plant
+from rackqc.cli import app
+from rackqc.read.explain import CANDIDATE_KEYS, CHANNEL_KEYS, UNEXPLAINED_KEYS
+from rackqc.sample_data.plant import generate_plant
+
 from dashboard_store import ingest_copy
 
 N_SETS, SEED, HIDDEN = 6, 11, ("pinion_runout",)
@@ -22,7 +23,7 @@ PLUGIN = textwrap.dedent('''
     """A test plug-in: a constant yoke offset (physics of no consequence)."""
     import numpy as np
 
-    from pipeline.effects.base import Effect, Parameter
+    from rackqc.effects.base import Effect, Parameter
 
 
     class CliTestLean(Effect):

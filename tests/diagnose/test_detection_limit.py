@@ -21,10 +21,10 @@ import dataclasses
 import numpy as np
 import pytest
 
-from pipeline.diagnose import diagnose
-from pipeline.effects.base import EffectContext
-from pipeline.effects.builtin import BUILTIN_EFFECTS, for_product
-from sample_data.plant import generate_plant
+from rackqc.effects.base import EffectContext
+from rackqc.effects.builtin import BUILTIN_EFFECTS, for_product
+from rackqc.pipeline.diagnose import diagnose
+from rackqc.sample_data.plant import generate_plant
 
 PER_TOOTH = ("pinion_pitch", "pinion_helix")
 N_SETS = 2

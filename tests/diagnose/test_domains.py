@@ -2,16 +2,22 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
-from pipeline.diagnose import (mesh_phase, order_spectrum, per_space, stroke_difference, synchronous_average,
-                               time_spectrum, time_trend)
-from pipeline.effects._pinion import tooth_pattern
-from pipeline.ingest.product import read_product
-from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.kinematics import Kinematics
-from pathlib import Path
+from rackqc.domain.kinematics import Kinematics, mesh_phase, tooth_pattern
+from rackqc.domain.product import read_product
+from rackqc.physics.geometry import RackGeometry
+from rackqc.pipeline.diagnose import (
+    order_spectrum,
+    per_space,
+    stroke_difference,
+    synchronous_average,
+    time_spectrum,
+    time_trend,
+)
 
 DATA = Path(__file__).parents[1] / "data"
 

@@ -7,19 +7,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.diagnose.fit import fit_model
-from pipeline.diagnose.gls import Whitener
-from pipeline.diagnose.noise import NoiseModel, estimate_noise, sensor_noise, space_basis, structure_blocks
-from pipeline.diagnose.problem import build_problem, prepare_term
-from pipeline.diagnose.residuals import residuals
-from pipeline.diagnose.rundata import RunData
-from pipeline.diagnose.selection import forward_select
-from pipeline.effects.base import EffectContext
-from pipeline.effects.builtin import BUILTIN_EFFECTS, for_product
-from pipeline.ingest.product import read_product
-from pipeline.physics.analytical import AnalyticalModel
-from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.kinematics import Kinematics
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.effects.base import EffectContext
+from rackqc.effects.builtin import BUILTIN_EFFECTS, for_product
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.physics.geometry import RackGeometry
+from rackqc.pipeline.diagnose.fit import fit_model
+from rackqc.pipeline.diagnose.gls import Whitener
+from rackqc.pipeline.diagnose.noise import NoiseModel, estimate_noise, sensor_noise, space_basis, structure_blocks
+from rackqc.pipeline.diagnose.problem import build_problem, prepare_term
+from rackqc.pipeline.diagnose.residuals import residuals
+from rackqc.pipeline.diagnose.rundata import RunData
+from rackqc.pipeline.diagnose.selection import forward_select
 
 DATA = Path(__file__).parents[1] / "data"
 
@@ -105,8 +105,10 @@ def problem_for(product, setup, y, names):
 def test_bounded_solve_is_the_bounded_least_squares_whatever_the_scales():
     # Channels' whitened columns differ by 10¹⁰ in curvature; the rank and the bounded solve must not care.
     from types import SimpleNamespace
+
     from scipy.optimize import lsq_linear
-    from pipeline.diagnose.fit import _solve
+
+    from rackqc.pipeline.diagnose.fit import _solve
     rng = np.random.default_rng(0)
     X = rng.normal(size=(200, 4)) * np.array([1e5, 1.0, 1.0, 0.01])
     y = X @ np.array([1e-5, 3.0, -2.0, 50.0]) + rng.normal(size=200)

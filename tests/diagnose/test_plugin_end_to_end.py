@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.diagnose import diagnose, out_of_sample_error
-from pipeline.effects.registry import PLUGINS_ENV, available_effects
-from sample_data.plant import generate_plant
+from rackqc.effects.registry import PLUGINS_ENV, available_effects
+from rackqc.pipeline.diagnose import diagnose, out_of_sample_error
+from rackqc.sample_data.plant import generate_plant
 
 #: The sample plug-in, one file as a user writes it; the test copies it into a fresh folder.
 SOURCE = Path(__file__).parents[1] / "effects" / "plugins" / "bench_vibration.py"

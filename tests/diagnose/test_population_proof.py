@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from pipeline.diagnose import diagnose, diagnose_population
+from rackqc.pipeline.diagnose import diagnose, diagnose_population
 
 PAIRS = [("pinion_runout", "rack_bow"), ("yoke_friction", "pinion_helix"), ("thermal_drift", "pinion_pitch"),
          ("pinion_runout", "yoke_friction", "rack_bow")]

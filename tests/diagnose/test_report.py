@@ -7,8 +7,8 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.diagnose import Diagnosis, diagnose, diagnose_population
-from pipeline.physics.analytical import AnalyticalModel
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.pipeline.diagnose import Diagnosis, diagnose, diagnose_population
 
 CONTRACT = {"gear_set", "model", "channels", "candidates", "missing", "unexplained"}
 CHANNEL_KEYS = {"rms_residual", "noise_floor", "unit", "structured"}

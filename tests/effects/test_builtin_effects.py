@@ -9,18 +9,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.effects._pinion import shift_tooth_values, tooth_pattern
-from pipeline.effects.base import Effect, EffectContext
-from pipeline.effects.builtin import BUILTIN_EFFECTS, for_product
-from pipeline.effects.pinion_helix import PinionHelix, roll_per_helix_deviation
-from pipeline.effects.pinion_pitch import PinionPitch
-from pipeline.effects.pinion_runout import PinionRunout
-from pipeline.effects.rack_bow import RackBow
-from pipeline.effects.thermal_drift import ThermalDrift
-from pipeline.effects.yoke_friction import YokeFriction
-from pipeline.ingest.product import read_product
-from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.kinematics import Kinematics
+from rackqc.domain.kinematics import Kinematics, shift_tooth_values, tooth_pattern
+from rackqc.domain.product import read_product
+from rackqc.effects.base import Effect, EffectContext
+from rackqc.effects.builtin import BUILTIN_EFFECTS, for_product
+from rackqc.effects.pinion_helix import PinionHelix, roll_per_helix_deviation
+from rackqc.effects.pinion_pitch import PinionPitch
+from rackqc.effects.pinion_runout import PinionRunout
+from rackqc.effects.rack_bow import RackBow
+from rackqc.effects.thermal_drift import ThermalDrift
+from rackqc.effects.yoke_friction import YokeFriction
+from rackqc.physics.geometry import RackGeometry
 
 DATA = Path(__file__).parents[1] / "data"
 

@@ -8,15 +8,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.diagnose import RunData, diagnose
-from pipeline.effects.base import EffectContext
-from pipeline.effects.builtin import for_product
-from pipeline.effects.registry import available_effects, contract_problems, registered_effects
-from pipeline.ingest.product import read_product
-from pipeline.physics.analytical import AnalyticalModel
-from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.kinematics import Kinematics
-from pipeline.physics.prediction import CHANNELS
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.effects.base import EffectContext
+from rackqc.effects.builtin import for_product
+from rackqc.effects.registry import available_effects, contract_problems, registered_effects
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.physics.geometry import RackGeometry
+from rackqc.physics.prediction import CHANNELS
+from rackqc.pipeline.diagnose import RunData, diagnose
 
 ROOT = Path(__file__).parents[2]
 SAMPLE_PLUGINS = Path(__file__).parent / "plugins"

@@ -11,18 +11,24 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.diagnose import RunData, diagnose
-from pipeline.effects.builtin import BUILTIN_EFFECTS
-from pipeline.effects.registry import (PLUGINS_ENV, available_effects, clear_cache, contract_problems,
-                                       describe_effects, registered_effects)
-from pipeline.ingest.product import read_product
-from pipeline.physics.analytical import AnalyticalModel
-from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.kinematics import Kinematics
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.effects.builtin import BUILTIN_EFFECTS
+from rackqc.effects.registry import (
+    PLUGINS_ENV,
+    available_effects,
+    clear_cache,
+    contract_problems,
+    describe_effects,
+    registered_effects,
+)
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.physics.geometry import RackGeometry
+from rackqc.pipeline.diagnose import RunData, diagnose
 
 GOOD = '''
 import numpy as np
-from pipeline.effects.base import Effect, Parameter
+from rackqc.effects.base import Effect, Parameter
 
 class {cls}(Effect):
     name = "{name}"
@@ -143,7 +149,7 @@ def test_describe_effects_rows_for_the_cli(tmp_path):
 
 
 def test_contract_problems_of_a_non_effect():
-    assert contract_problems(int) == ["is not a subclass of pipeline.effects.base.Effect"]
+    assert contract_problems(int) == ["is not a subclass of rackqc.effects.base.Effect"]
 
 
 def test_an_effect_failing_on_a_run_is_left_out_of_its_diagnosis_with_a_warning(tmp_path):

@@ -13,9 +13,10 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from pipeline.cli import app
-from pipeline.ingest.run import EXIT_QUARANTINED
-from pipeline.stages import run_ingest
+from rackqc.cli import app
+from rackqc.pipeline.ingest.run import EXIT_QUARANTINED
+from rackqc.pipeline.stages import run_ingest
+
 from plantfiles import DATA, row_counts
 
 

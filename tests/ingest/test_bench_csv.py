@@ -7,8 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.ingest.bench_csv import read_bench_csv
-from pipeline.ingest.errors import ReadError
+from rackqc.domain.errors import ReadError
+from rackqc.pipeline.ingest.bench_csv import read_bench_csv
 
 BENCH = Path(__file__).parents[1] / "data" / "bench"
 RACK_DEG = BENCH / "GS26-00002_rack_drive.csv"      # roll deg, yoke um, force N
@@ -371,7 +371,7 @@ def test_frame_is_writable():
 
 
 def test_huge_values_are_a_corrupt_file_not_a_measurement(tmp_path):
-    # 1e308 twice would also overflow every sum and peak-to-peak downstream (pipeline.ingest.limits).
+    # 1e308 twice would also overflow every sum and peak-to-peak downstream (rackqc.domain.limits).
     lines = edit_cell(edit_cell(lines_of(RACK_DEG), 100, 5, "1e308"), 101, 5, "1e308")
     with pytest.raises(ReadError, match=r"line 100, column 'rack_force': value 1e\+308 N is beyond ±1e\+09 N"):
         read_bench_csv(write(tmp_path, lines))

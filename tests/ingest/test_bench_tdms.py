@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 from nptdms import ChannelObject, GroupObject, RootObject, TdmsFile, TdmsWriter
 
-from pipeline.ingest.bench_csv import read_bench_csv
-from pipeline.ingest.bench_tdms import read_bench_tdms
-from pipeline.ingest.errors import ReadError
+from rackqc.domain.errors import ReadError
+from rackqc.pipeline.ingest.bench_csv import read_bench_csv
+from rackqc.pipeline.ingest.bench_tdms import read_bench_tdms
 
 BENCH = Path(__file__).parents[1] / "data" / "bench"
 EXAMPLE = BENCH / "GS26-00001_rack_drive.tdms"

@@ -16,10 +16,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline.ingest.calypso import read_calypso
-from pipeline.ingest.errors import ReadError
-from pipeline.ingest.keymap import KeyMap
-from pipeline.ingest.records import CMM_COLUMNS
+from rackqc.domain.errors import ReadError
+from rackqc.domain.records import CMM_COLUMNS
+from rackqc.pipeline.ingest.calypso import read_calypso
+from rackqc.pipeline.ingest.keymap import KeyMap
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 CHR = DATA / "cmm" / "RP7-M20_RK26-00004_chr.txt"

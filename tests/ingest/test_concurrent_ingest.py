@@ -21,16 +21,17 @@ import pytest
 from sqlalchemy import create_engine, func, select
 from sqlalchemy.orm import Session
 
-from db import models
-from pipeline.ingest.inbox import companion_owner, scan, sha256_of
+from rackqc.db import models
+from rackqc.pipeline.ingest.inbox import companion_owner, scan, sha256_of
+from rackqc.sample_data.plant import generate_plant
+
 from plantfiles import store_content
-from sample_data.plant import generate_plant
 
 LINES = 3
 
 
 def ingest(inbox: Path, data: Path, url: str) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "pipeline.cli", "ingest", str(inbox), "--data", str(data),
+    return subprocess.Popen([sys.executable, "-m", "rackqc.cli", "ingest", str(inbox), "--data", str(data),
                              "--db", url], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 

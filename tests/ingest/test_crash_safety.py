@@ -12,15 +12,17 @@ import time
 from pathlib import Path
 
 import pytest
+
+from rackqc.sample_data.plant import generate_plant
+
 from plantfiles import store_content
-from sample_data.plant import generate_plant
 from storedump import second_database
 
 pytestmark = pytest.mark.slow
 
 
 def ingest_command(inbox: Path, data: Path, url: str) -> list[str]:
-    return [sys.executable, "-m", "pipeline.cli", "ingest", str(inbox), "--data", str(data), "--db", url]
+    return [sys.executable, "-m", "rackqc.cli", "ingest", str(inbox), "--data", str(data), "--db", url]
 
 
 def files_in(folder: Path) -> set[str]:

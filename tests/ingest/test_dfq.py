@@ -18,10 +18,10 @@ from pathlib import Path
 import pandas as pd
 import pytest
 
-from pipeline.ingest.dfq import parse_dfq, read_dfq
-from pipeline.ingest.errors import ReadError
-from pipeline.ingest.keymap import KeyMap
-from pipeline.ingest.records import CMM_COLUMNS, KIND_UNITS
+from rackqc.domain.errors import ReadError
+from rackqc.domain.records import CMM_COLUMNS, KIND_UNITS
+from rackqc.pipeline.ingest.dfq import parse_dfq, read_dfq
+from rackqc.pipeline.ingest.keymap import KeyMap
 
 DATA = Path(__file__).resolve().parents[1] / "data"
 A = DATA / "cmm" / "CMM1_20261130_a.dfq"

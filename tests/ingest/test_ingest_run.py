@@ -10,13 +10,13 @@ import pytest
 from sqlalchemy import create_engine, select
 from sqlalchemy.orm import Session
 
-from db import models
-from db.series import SeriesStore
-from pipeline.ingest.run import EXIT_QUARANTINED
-from pipeline.stages import run_ingest
+from rackqc.db import models
+from rackqc.db.series import SeriesStore
+from rackqc.pipeline.ingest.run import EXIT_QUARANTINED
+from rackqc.pipeline.stages import run_ingest
 
-from plantfiles import EXAMPLES, row_counts as counts_of
-
+from plantfiles import EXAMPLES
+from plantfiles import row_counts as counts_of
 
 
 def files_below(folder: Path) -> set[str]:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from pipeline.ingest.errors import ReadError
-from pipeline.ingest.keymap import KeyMap, kind_factor
-from pipeline.ingest.records import KIND_UNITS
+from rackqc.domain.errors import ReadError
+from rackqc.domain.records import KIND_UNITS
+from rackqc.pipeline.ingest.keymap import KeyMap, kind_factor
 
 GERMAN = {
     r"Flankenlinie links (?P<jj>\d+)": "HELIX_L_{jj:02d}",

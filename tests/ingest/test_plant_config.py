@@ -9,8 +9,9 @@ from pathlib import Path
 
 from typer.testing import CliRunner
 
-from pipeline.cli import app
-from pipeline.stages import run_ingest
+from rackqc.cli import app
+from rackqc.pipeline.stages import run_ingest
+
 from plantfiles import row_counts
 
 GERMAN = {"HELIX_L": "Flankenlinie links", "HELIX_R": "Flankenlinie rechts"}
@@ -63,10 +64,11 @@ def test_sample_data_command_writes_a_plant_that_goes_in_whole(tmp_path):
 
 
 def test_worker_processes_store_exactly_what_one_process_does(tmp_path):
+    from rackqc.pipeline.ingest.run import Destinations, ingest_inbox
+    from rackqc.pipeline.stages import open_store
+    from rackqc.sample_data.plant import generate_plant
+
     from plantfiles import store_content
-    from pipeline.stages import open_store
-    from pipeline.ingest.run import Destinations, ingest_inbox
-    from sample_data.plant import generate_plant
 
     generate_plant(tmp_path / "plant", n_sets=12, seed=3)
     results = {}

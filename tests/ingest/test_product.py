@@ -7,8 +7,8 @@ from pathlib import Path
 
 import pytest
 
-from pipeline.ingest.errors import ReadError
-from pipeline.ingest.product import parse_product, read_product
+from rackqc.domain.errors import ReadError
+from rackqc.domain.product import parse_product, read_product
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "data" / "products" / "RP7-M20.toml"
 

@@ -3,8 +3,8 @@
 import numpy as np
 import pytest
 
-from pipeline.ingest.errors import ReadError
-from pipeline.ingest.strokes import split_strokes, unwrap_pinion_angle
+from rackqc.domain.errors import ReadError
+from rackqc.pipeline.ingest.strokes import split_strokes, unwrap_pinion_angle
 
 
 def rack_drive_position():

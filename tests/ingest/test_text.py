@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from pipeline.ingest.errors import ReadError
-from pipeline.ingest.text import decode, normalize_unit, parse_decimal, split_lines
+from rackqc.domain.errors import ReadError
+from rackqc.pipeline.ingest.text import decode, normalize_unit, parse_decimal, split_lines
 
 
 @pytest.mark.parametrize(

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.ingest.errors import ReadError
-from pipeline.ingest.units import factor, to_canonical
+from rackqc.domain.errors import ReadError
+from rackqc.pipeline.ingest.units import factor, to_canonical
 
 
 @pytest.mark.parametrize("unit, canonical, expected", [

@@ -6,11 +6,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.ingest.product import read_product
-from pipeline.physics.analytical import AnalyticalModel, predict_population, stack_racks
-from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.kinematics import Kinematics
-from pipeline.physics.prediction import Prediction
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.physics.analytical import AnalyticalModel, predict_population, stack_racks
+from rackqc.physics.geometry import RackGeometry
+from rackqc.physics.prediction import Prediction
 
 DATA = Path(__file__).parents[1] / "data"
 PRODUCT = read_product(DATA / "products" / "RP7-M20.toml")

@@ -6,9 +6,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.ingest.product import read_product
-from pipeline.physics.centre_distance import centre_distance_terms
-from pipeline.physics.geometry import RackGeometry
+from rackqc.domain.product import read_product
+from rackqc.physics.centre_distance import centre_distance_terms
+from rackqc.physics.geometry import RackGeometry
 
 PRODUCT = read_product(Path(__file__).parents[1] / "data" / "products" / "RP7-M20.toml")
 TWO_TAN_20 = 2 * math.tan(math.radians(20.0))              # 0.7279405

@@ -5,15 +5,19 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.ingest.product import read_product
-from pipeline.physics.multibody.contact import (CHORD_FACET_MM, RACK_PINION_STIFFNESS_N_PER_MM, REACH_ROLL,
-                                                flank_stiffness, penetration_gradient)
-from pipeline.physics.multibody.equilibrium import (ROLL, S, THETA, W, balance, contact_set, contact_state,
-                                                    flank_pose)
-from pipeline.physics.multibody.flank_line import face_pieces, loaded_intervals
-from pipeline.physics.multibody.pinion_surface import pinion_flanks
-from pipeline.physics.multibody.rack_flanks import rack_flank_planes
-from sample_data.racks import scattered_rack
+from rackqc.domain.product import read_product
+from rackqc.physics.multibody.contact import (
+    CHORD_FACET_MM,
+    RACK_PINION_STIFFNESS_N_PER_MM,
+    REACH_ROLL,
+    flank_stiffness,
+    penetration_gradient,
+)
+from rackqc.physics.multibody.equilibrium import ROLL, THETA, S, W, balance, contact_set, contact_state, flank_pose
+from rackqc.physics.multibody.flank_line import face_pieces, loaded_intervals
+from rackqc.physics.multibody.pinion_surface import pinion_flanks
+from rackqc.physics.multibody.rack_flanks import rack_flank_planes
+from rackqc.sample_data.racks import scattered_rack
 
 PRODUCT = read_product(Path(__file__).parents[1] / "data" / "products" / "RP7-M20.toml")
 FLANKS = pinion_flanks(PRODUCT)

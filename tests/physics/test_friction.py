@@ -6,8 +6,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.ingest.product import read_product
-from pipeline.physics.friction import pinion_torque_Nm, rack_force_N, yoke_force_N
+from rackqc.domain.product import read_product
+from rackqc.physics.friction import pinion_torque_Nm, rack_force_N, yoke_force_N
 
 PRODUCT = read_product(Path(__file__).parents[1] / "data" / "products" / "RP7-M20.toml")
 # 35 N + 0.06 * 900 N + 0.08 * 900 N / cos 20° = 35 + 54 + 72 / 0.9396926 = 35 + 54 + 76.62080 = 165.62080 N

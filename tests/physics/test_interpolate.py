@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from pipeline.physics.interpolate import along_stroke
+from rackqc.physics.interpolate import along_stroke
 
 POS = np.array([-10.0, -3.0, 4.0, 11.0])
 VAL = np.array([1.0, 5.0, -2.0, 0.5])

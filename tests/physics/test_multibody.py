@@ -14,15 +14,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.ingest.product import read_product
-from pipeline.physics.analytical import AnalyticalModel
-from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.kinematics import Kinematics
-from pipeline.physics.multibody import MultibodyModel, MultibodyResult
-from pipeline.physics.multibody.contact import CHORD_FACET_MM
-from pipeline.physics.prediction import Prediction
-from pipeline.physics.roll import BENCH_ROLL_PER_BODY_ROLL
-from sample_data.racks import scattered_rack
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.physics.geometry import RackGeometry
+from rackqc.physics.multibody import MultibodyModel, MultibodyResult
+from rackqc.physics.multibody.contact import CHORD_FACET_MM
+from rackqc.physics.prediction import Prediction
+from rackqc.physics.roll import BENCH_ROLL_PER_BODY_ROLL
+from rackqc.sample_data.racks import scattered_rack
 
 PRODUCT = read_product(Path(__file__).parents[1] / "data" / "products" / "RP7-M20.toml")
 PERFECT = RackGeometry.perfect(PRODUCT)
@@ -298,7 +298,7 @@ def test_no_prediction_outside_the_spaces_or_next_to_a_missing_value():
 def test_newton_converges_everywhere_on_production_racks_because_of_its_line_search(monkeypatch):
     """Where a stiff rack rocks on one patch, plain capped Newton overshoots into the contacts
     it is about to close and cycles; the Armijo line search on the potential stops it."""
-    import pipeline.physics.multibody.solver as solver
+    import rackqc.physics.multibody.solver as solver
 
     kin = Kinematics.rack_drive(PRODUCT, stroke_mm=75.0, speed_mm_s=10.0, rate_hz=100.0)
     racks = [scattered_rack(PRODUCT, np.random.default_rng(seed)) for seed in (0, 1)]     # production CMM scatter

@@ -16,12 +16,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.ingest.product import read_product
-from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.kinematics import Kinematics
-from pipeline.physics.multibody import MultibodyModel
-from pipeline.physics.multibody.contact import CHORD_FACET_MM
-from pipeline.physics.multibody.contact_lines import perfect_contact_lines
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.physics.geometry import RackGeometry
+from rackqc.physics.multibody import MultibodyModel
+from rackqc.physics.multibody.contact import CHORD_FACET_MM
+from rackqc.physics.multibody.contact_lines import perfect_contact_lines
 
 PRODUCT = read_product(Path(__file__).parents[1] / "data" / "products" / "RP7-M20.toml")
 K_SEED = 3.45e6                                            # N/mm, seed Table 2

@@ -5,11 +5,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.ingest.product import read_product
-from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.kinematics import Kinematics
-from pipeline.physics.multibody import MultibodyModel
-from pipeline.physics.multibody.contact import CHORD_FACET_MM
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.physics.geometry import RackGeometry
+from rackqc.physics.multibody import MultibodyModel
+from rackqc.physics.multibody.contact import CHORD_FACET_MM
 
 PRODUCT = read_product(Path(__file__).parents[1] / "data" / "products" / "RP7-M20.toml")
 PERFECT = RackGeometry.perfect(PRODUCT)

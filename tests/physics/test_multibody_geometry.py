@@ -6,13 +6,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.ingest.product import read_product
-from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.multibody.contact import penetration_gradient, section_contact
-from pipeline.physics.multibody.equilibrium import ROLL, S, THETA, W, balance, contact_set, contact_state, flank_pose
-from pipeline.physics.multibody.flank_line import face_pieces
-from pipeline.physics.multibody.pinion_surface import flank_grid, pinion_flanks, undercut_roll
-from pipeline.physics.multibody.rack_flanks import accumulated_pitch_mm, flank_normal, rack_flank_planes
+from rackqc.domain.product import read_product
+from rackqc.physics.geometry import RackGeometry
+from rackqc.physics.multibody.contact import penetration_gradient, section_contact
+from rackqc.physics.multibody.equilibrium import ROLL, THETA, S, W, balance, contact_set, contact_state, flank_pose
+from rackqc.physics.multibody.flank_line import face_pieces
+from rackqc.physics.multibody.pinion_surface import flank_grid, pinion_flanks, undercut_roll
+from rackqc.physics.multibody.rack_flanks import accumulated_pitch_mm, flank_normal, rack_flank_planes
 
 PRODUCT = read_product(Path(__file__).parents[1] / "data" / "products" / "RP7-M20.toml")
 PERFECT = RackGeometry.perfect(PRODUCT)

@@ -5,9 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from qualityplant import quality_store  # noqa: F401 - fixture
 
-from pipeline.ingest.product import Product, parse_product
+from rackqc.domain.product import Product, parse_product
+
+from qualityplant import quality_store  # noqa: F401 - fixture
 
 PRODUCT_FILE = Path(__file__).parents[1] / "data" / "products" / "RP7-M20.toml"
 

@@ -7,17 +7,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.ingest.calypso import read_calypso
-from pipeline.ingest.product import read_product
-from pipeline.physics.geometry import RackGeometry
-from pipeline.quality.deviations import (
+from rackqc.domain.product import read_product
+from rackqc.physics.geometry import RackGeometry
+from rackqc.pipeline.ingest.calypso import read_calypso
+from rackqc.pipeline.quality.deviations import (
     active_flank_length_mm,
     cumulative_pitch_deviation_um,
     profile_evaluation_length_mm,
     rack_deviations,
     single_pitch_deviation_um,
 )
-from pipeline.quality.iso1328 import as_class, rack_grades
+from rackqc.pipeline.quality.iso1328 import as_class, rack_grades
 
 DATA = Path(__file__).parents[1] / "data"
 PRODUCT = read_product(DATA / "products" / "RP7-M20.toml")

@@ -11,12 +11,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.ingest.bench_csv import read_bench_csv
-from pipeline.ingest.product import read_product
-from pipeline.physics.analytical import AnalyticalModel
-from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.kinematics import Kinematics
-from pipeline.quality.flags import (
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.physics.geometry import RackGeometry
+from rackqc.pipeline.ingest.bench_csv import read_bench_csv
+from rackqc.pipeline.quality.flags import (
     Flag,
     RunRules,
     functional_flags,

@@ -7,11 +7,12 @@ import shutil
 import pandas as pd
 from typer.testing import CliRunner
 
-from pipeline.cli import app
-from pipeline.stages import run_nightly
-from pipeline.quality.judge import NO_RUN
+from rackqc.cli import app
+from rackqc.pipeline.quality.judge import NO_RUN
+from rackqc.pipeline.stages import run_nightly
+from rackqc.sample_data.plant import generate_plant
+
 from qualityplant import QualityStore
-from sample_data.plant import generate_plant
 
 
 def test_the_bench_run_of_a_predicted_rack_rejudges_that_rack_alone(tmp_path, db_url):

@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.ingest.product import read_product
-from pipeline.quality.deviations import RackDeviations
-from pipeline.quality.iso1328 import (
+from rackqc.domain.product import read_product
+from rackqc.pipeline.quality.deviations import RackDeviations
+from rackqc.pipeline.quality.iso1328 import (
     WORSE_THAN_11,
     as_class,
     class_factor,

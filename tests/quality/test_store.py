@@ -10,17 +10,18 @@ import pytest
 from sqlalchemy import text
 from sqlalchemy.exc import IntegrityError
 
-from dashboard.gearset import load_gear_set
-from dashboard.store import Store
-from db.engine import make_engine
-from db.series import SeriesStore
-from pipeline.config import Settings
-from pipeline.ingest.product import Product
-from pipeline.physics.geometry import RackGeometry
-from pipeline.quality.deviations import rack_deviations
-from pipeline.quality.iso1328 import rack_grades
-from pipeline.quality.judge import NO_RUN
-from pipeline.quality.store import run_quality
+from rackqc.config import Settings
+from rackqc.db.engine import make_engine
+from rackqc.db.series import SeriesStore
+from rackqc.domain.product import Product
+from rackqc.physics.geometry import RackGeometry
+from rackqc.pipeline.quality.deviations import rack_deviations
+from rackqc.pipeline.quality.iso1328 import rack_grades
+from rackqc.pipeline.quality.judge import NO_RUN
+from rackqc.pipeline.quality.run import run_quality
+from rackqc.read.database import Store
+from rackqc.read.gearset import load_gear_set
+
 from qualityplant import INCOMPLETE, N_SETS, UNASSEMBLED
 
 CHECKS = {"yoke_clearance", "rack_force", "pinion_torque", "rack_roll", "iso1328_grade"}
@@ -154,7 +155,7 @@ def test_rerun_changes_nothing_and_recomputing_gives_identical_rows(quality_stor
 
 def test_dashboard_reads_the_stored_flags_and_classes(quality_store):
     """The overview's night and the statistics page count what the quality stage stored."""
-    from dashboard import queries
+    from rackqc.read import queries
 
     flags = quality_store.table("quality_flags")
     judged = quality_store.table("gear_set_quality")
@@ -181,8 +182,8 @@ def test_dashboard_reads_the_stored_flags_and_classes(quality_store):
 
 def test_dashboard_quality_queries_are_empty_on_a_store_before_0003(tmp_path):
     """The dashboard never migrates: on a store last migrated to 0002 the pages show nothing stored."""
-    from dashboard import queries
-    from db.engine import upgrade
+    from rackqc.db.engine import upgrade
+    from rackqc.read import queries
 
     engine = make_engine(f"sqlite:///{tmp_path / 'old.sqlite'}")
     try:

@@ -6,7 +6,7 @@ gear-set page: its CMM report, bench runs, their Parquet samples and stored
 predictions), loads the latest selection (the Statistics page) and fetches the
 pages through the Flask test client. Every gear set seen must be complete;
 files are committed one transaction each, CMM reports before bench files
-(pipeline.ingest.inbox.ORDER), and Parquet files are in place before the rows
+(rackqc.pipeline.ingest.inbox.ORDER), and Parquet files are in place before the rows
 that name them, so a reader can never see half a gear set.
 """
 
@@ -21,13 +21,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from dashboard import queries
-from dashboard.app import create_app
-from dashboard.gearset import ANALYTICAL, GearSetView, load_gear_set, load_selection
-from dashboard.store import Store
-from db.engine import make_engine, upgrade
-from pipeline.config import Settings
-from sample_data.plant import generate_plant
+from rackqc.config import Settings
+from rackqc.dashboard.app import create_app
+from rackqc.db.engine import make_engine, upgrade
+from rackqc.read import queries
+from rackqc.read.database import Store
+from rackqc.read.gearset import ANALYTICAL, GearSetView, load_gear_set, load_selection
+from rackqc.sample_data.plant import generate_plant
 
 pytestmark = pytest.mark.slow
 
@@ -56,7 +56,7 @@ def test_dashboard_shows_only_whole_gear_sets_while_the_nightly_writes(tmp_path,
     store = Store(settings)
     client = create_app(settings, cache_dir=tmp_path / "cache").server.test_client()
 
-    nightly = subprocess.Popen([sys.executable, "-m", "pipeline.cli", "nightly", str(tmp_path / "plant" / "inbox"),
+    nightly = subprocess.Popen([sys.executable, "-m", "rackqc.cli", "nightly", str(tmp_path / "plant" / "inbox"),
                                 "--data", str(data), "--db", db_url],
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     seen_while_writing, loads, rounds = set(), 0, 0

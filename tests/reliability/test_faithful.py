@@ -19,8 +19,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from nptdms import ChannelObject, GroupObject, RootObject, TdmsFile, TdmsWriter
 
+from rackqc.domain.channels import TDMS_GROUP as GROUP
+
 from corruptfiles import FORMATS
-from pipeline.ingest.bench_tdms import GROUP
 
 #: Bench channels whose values carry no structure the reader checks (time order, strokes, turns).
 FREE_CHANNELS = ("rack_roll", "yoke_position", "rack_force", "pinion_torque")

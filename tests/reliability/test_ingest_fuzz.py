@@ -15,16 +15,17 @@ import tempfile
 from pathlib import Path
 
 import pytest
-from pandas.testing import assert_frame_equal
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from pandas.testing import assert_frame_equal
 from sqlalchemy import select
 
+from rackqc.db import models
+from rackqc.db.engine import make_engine, session_factory, upgrade
+from rackqc.db.series import SeriesStore
+from rackqc.pipeline.ingest.run import Destinations, ingest_inbox
+
 from corruptfiles import FORMATS, Variant, assert_clear, outcome, variants, write_variant
-from db import models
-from db.engine import make_engine, session_factory, upgrade
-from db.series import SeriesStore
-from pipeline.ingest.run import Destinations, ingest_inbox
 from plantfiles import DATA, store_content
 
 PRODUCT = DATA / "products" / "RP7-M20.toml"
@@ -102,7 +103,7 @@ def test_corrupted_file_through_ingest_is_quarantined_whole_or_stored_as_read(da
 
 
 def _sha(path: Path) -> str:
-    from pipeline.ingest.inbox import sha256_of
+    from rackqc.pipeline.ingest.inbox import sha256_of
 
     return sha256_of(path)
 

@@ -23,7 +23,8 @@ from pathlib import Path
 
 import pytest
 
-from sample_data.plant import generate_plant
+from rackqc.sample_data.plant import generate_plant
+
 from storedump import parquet_files, second_database, store_dump
 
 pytestmark = pytest.mark.slow
@@ -36,7 +37,7 @@ KILL_POINTS = (("ingest", None), ("compute", 0.2), ("compute", 0.4), ("quality",
 
 
 def cli(*args: str) -> list[str]:
-    return [sys.executable, "-m", "pipeline.cli", *args]
+    return [sys.executable, "-m", "rackqc.cli", *args]
 
 
 def count(folder: Path, pattern: str = "*") -> int:

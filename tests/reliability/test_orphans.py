@@ -2,7 +2,7 @@
 
 Their pool's workers, the fork server they fork from and multiprocessing's
 resource tracker used to stay alive for good, reparented to init
-(pipeline/orphans.py says why); a nightly job killed every night would pile
+(rackqc/pipeline/orphans.py says why); a nightly job killed every night would pile
 them up. Each test starts the real command, waits for its pool's workers,
 records every descendant, kills the command and waits for all of them to end.
 Once the fork server is gone, so is every worker it forked, recorded or not:
@@ -22,9 +22,11 @@ from pathlib import Path
 
 import psutil
 import pytest
+
+from rackqc.pipeline import orphans
+from rackqc.pipeline.stages import run_ingest
+
 from computeplant import generated_plant  # noqa: F401 - fixture
-from pipeline import orphans
-from pipeline.stages import run_ingest
 
 pytestmark = pytest.mark.slow
 
@@ -34,7 +36,7 @@ WORKERS = 2
 
 
 def rackqc(*args: str) -> list[str]:
-    return [sys.executable, "-m", "pipeline.cli", *args]
+    return [sys.executable, "-m", "rackqc.cli", *args]
 
 
 def pool_workers(root: psutil.Process, tree: list[psutil.Process]) -> int:

@@ -9,9 +9,10 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 
+from rackqc.domain.errors import ReadError
+from rackqc.pipeline.ingest.bench_tdms import read_bench_tdms
+
 from corruptfiles import FORMATS, outcome, variants, write_variant
-from pipeline.ingest.bench_tdms import read_bench_tdms
-from pipeline.ingest.errors import ReadError
 
 #: Variants per reader: the text formats have seven kinds of damage, TDMS three.
 EXAMPLES = {"dfq": 150, "calypso": 100, "bench_csv": 150, "bench_tdms": 100, "product": 100}

@@ -31,7 +31,8 @@ import pytest
 from sqlalchemy import create_engine, text
 from sqlalchemy.engine import make_url
 
-from pipeline.stages import run_quality
+from rackqc.pipeline.stages import run_quality
+
 from plantfiles import EXAMPLES, store_content
 from storedump import parquet_files, store_dump
 
@@ -54,7 +55,7 @@ def rackqc(args: list[str], data: Path, url: str, fsize: int | None = None) -> s
         signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
         resource.setrlimit(resource.RLIMIT_FSIZE, (fsize, fsize))
 
-    return subprocess.run([sys.executable, "-m", "pipeline.cli", *args, "--data", str(data), "--db", url],
+    return subprocess.run([sys.executable, "-m", "rackqc.cli", *args, "--data", str(data), "--db", url],
                           capture_output=True, text=True, preexec_fn=limit if fsize else None,
                           env={**os.environ, "COLUMNS": "200"})
 
@@ -106,7 +107,7 @@ class Ingest:
 
 #: A CMM report that comes with the bench files: the second night's quality stage commits its class first.
 LATE = [p for p in FIRST if p.name == "CMM1_20261130_b.dfq"]
-#: The quality tables by the transaction that writes them (pipeline.quality.store): the reports'
+#: The quality tables by the transaction that writes them (rackqc.pipeline.quality.run): the reports'
 #: classes, then the gear sets' rows with their flags.
 QUALITY_COMMITS = (("rack_quality",), ("gear_set_quality", "quality_flags"))
 QUALITY_TABLES = {t for tables in QUALITY_COMMITS for t in tables}

@@ -1,6 +1,6 @@
 """The synthetic plant: deterministic, complete, readable by the real readers, and physical.
 
-The plant files are read back with pipeline.ingest's readers and compared with
+The plant files are read back with rackqc.pipeline.ingest's readers and compared with
 the analytical model, so these tests check the physics of the generator, not
 hard-coded numbers.
 """
@@ -15,20 +15,20 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from pipeline.effects.base import EffectContext
-from pipeline.effects.builtin import BUILTIN_EFFECTS, for_product
-from pipeline.ingest.bench_csv import read_bench_csv
-from pipeline.ingest.bench_tdms import read_bench_tdms
-from pipeline.ingest.calypso import read_calypso
-from pipeline.ingest.dfq import read_dfq
-from pipeline.ingest.product import read_product
-from pipeline.physics.analytical import AnalyticalModel
-from pipeline.physics.geometry import RackGeometry
-from pipeline.physics.kinematics import Kinematics
-from sample_data.bench import nominal_kinematics
-from sample_data.design import DEFAULT_PRODUCT, overball_nominal_mm
-from sample_data.plant import generate_plant
-from sample_data.racks import CMM_SCATTER
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.effects.base import EffectContext
+from rackqc.effects.builtin import BUILTIN_EFFECTS, for_product
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.physics.geometry import RackGeometry
+from rackqc.pipeline.ingest.bench_csv import read_bench_csv
+from rackqc.pipeline.ingest.bench_tdms import read_bench_tdms
+from rackqc.pipeline.ingest.calypso import read_calypso
+from rackqc.pipeline.ingest.dfq import read_dfq
+from rackqc.sample_data.bench import nominal_kinematics
+from rackqc.sample_data.design import DEFAULT_PRODUCT, overball_nominal_mm
+from rackqc.sample_data.plant import generate_plant
+from rackqc.sample_data.racks import CMM_SCATTER
 
 SEED = 11
 N_SETS = 150

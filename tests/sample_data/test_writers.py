@@ -3,7 +3,7 @@
 Two kinds of checks: the example files of tests/data are rewritten from their
 own contents byte for byte (so separators, encodings, line ends, number
 formats and header layouts are those of the plant), and each format variant
-round-trips through the real reader in pipeline.ingest.
+round-trips through the real reader in rackqc.pipeline.ingest.
 """
 
 from __future__ import annotations
@@ -17,15 +17,23 @@ import numpy as np
 import pytest
 from nptdms import TdmsFile
 
-from pipeline.ingest.bench_csv import read_bench_csv
-from pipeline.ingest.bench_tdms import read_bench_tdms
-from pipeline.ingest.calypso import read_calypso
-from pipeline.ingest.dfq import read_dfq
-from pipeline.ingest.product import parse_product, read_product
-from pipeline.ingest.records import KIND_UNITS, BenchMeta
-from sample_data.writers import (Characteristic, RackMeasurement, product_toml, write_bench_csv,
-                                 write_bench_tdms, write_calypso, write_dfq, write_product)
-from sample_data.writers._bench import from_canonical
+from rackqc.domain.product import parse_product, read_product
+from rackqc.domain.records import KIND_UNITS, BenchMeta
+from rackqc.pipeline.ingest.bench_csv import read_bench_csv
+from rackqc.pipeline.ingest.bench_tdms import read_bench_tdms
+from rackqc.pipeline.ingest.calypso import read_calypso
+from rackqc.pipeline.ingest.dfq import read_dfq
+from rackqc.sample_data.writers import (
+    Characteristic,
+    RackMeasurement,
+    product_toml,
+    write_bench_csv,
+    write_bench_tdms,
+    write_calypso,
+    write_dfq,
+    write_product,
+)
+from rackqc.sample_data.writers._bench import from_canonical
 
 DATA = Path(__file__).parents[1] / "data"
 CMM = DATA / "cmm"

@@ -1,5 +1,0 @@
-"""Lightweight quasi-static multibody model of the rack-and-pinion mesh (seed §4, docs/physics.md)."""
-
-from pipeline.physics.multibody.model import MultibodyModel, MultibodyResult
-
-__all__ = ["MultibodyModel", "MultibodyResult"]

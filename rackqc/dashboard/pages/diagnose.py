@@ -1,0 +1,171 @@
+"""Diagnose: where the model fails for a gear set, which effect is missing; switch effects on and
+watch the out-of-sample error fall. And which effects a population misses."""
+
+from __future__ import annotations
+
+from datetime import date
+
+import dash
+import dash_ag_grid as dag
+from dash import Input, Output, State, callback, dcc, html, no_update
+
+from rackqc.dashboard import figures, ids
+from rackqc.dashboard.components import graph_card, message, page_header
+from rackqc.dashboard.context import gear_set_view, session_cache, store
+from rackqc.read import queries
+from rackqc.read.gearset import NotInStore, load_selection
+
+dash.register_page(__name__, path="/diagnose", name="Diagnose", title="rackqc · Diagnose", order=2)
+
+CHANNELS = [{"label": " yoke travel", "value": "yoke_position"}, {"label": " rack roll", "value": "rack_roll"},
+            {"label": " rack force", "value": "rack_force"}]
+CANDIDATE_COLUMNS = [
+    {"field": "effect", "headerName": "Effect", "width": 150},
+    {"field": "missing", "headerName": "Missing?", "width": 100},
+    {"field": "explained_pct", "headerName": "Explains (% of structure)", "width": 190},
+    {"field": "delta_bic", "headerName": "ΔBIC", "width": 90},
+    {"field": "channels", "headerName": "Channels", "width": 110},
+    {"field": "plausible", "headerName": "Plausible", "width": 150},
+    {"field": "parameters", "headerName": "Fitted parameters", "flex": 1, "minWidth": 300},
+]
+#: Gear sets diagnosed for a population at most (about a third of a second each).
+POPULATION_LIMIT = 60
+
+
+def _effect_names() -> list[str]:
+    from rackqc.effects.registry import available_effects
+
+    return sorted(available_effects())
+
+
+def layout(serial: str = "", **_query):
+    with store().connect() as conn:
+        days = [d.isoformat() for d in queries.test_days(conn)]
+    return html.Div([
+        page_header("Diagnose", "Where the model misses the measurement of one gear set, which known physical "
+                                "effect explains it, and what happens to the prediction error when you switch "
+                                "that effect on."),
+        html.Div([
+            html.Div([html.Label("Gear-set serial"),
+                      dcc.Input(id=ids.DG_SERIAL, type="text", value=serial or "", placeholder="e.g. GS26-00001",
+                                autoComplete="off")], className="control"),
+            html.Button("Diagnose", id=ids.DG_GO, className="primary"),
+            html.Div([html.Label("Channel shown"),
+                      dcc.RadioItems(id=ids.DG_CHANNEL, options=CHANNELS, value="yoke_position", inline=True)],
+                     className="control"),
+        ], className="controls"),
+        html.Div(id=ids.DG_MESSAGE),
+        dcc.Store(id=ids.DG_STATE),
+        html.Div([
+            html.H4("Candidate effects, ranked (from the rack-drive run)"),
+            dag.AgGrid(id=ids.DG_CANDIDATES, columnDefs=CANDIDATE_COLUMNS, rowData=[],
+                       defaultColDef={"resizable": True, "sortable": True}, style={"height": "260px"},
+                       dashGridOptions={"domLayout": "normal"}),
+            html.H4("Switch effects on or off"),
+            dcc.Checklist(id=ids.DG_SWITCHES, options=[{"label": f" {n}", "value": n} for n in _effect_names()],
+                          value=[], inline=True, className="switches"),
+            html.Div(id=ids.DG_ERROR_TEXT, className="error-text"),
+        ], className="card"),
+        graph_card(ids.DG_ERROR, figures.empty_figure("diagnose a gear set first")),
+        html.Div([graph_card(ids.DG_ANGLE, figures.empty_figure("")),
+                  graph_card(ids.DG_SPECTRUM, figures.empty_figure(""))], className="row"),
+        html.H3("Population"),
+        html.Div([
+            html.Div([html.Label("Test day"),
+                      dcc.Dropdown(id=ids.DG_POP_DAY, options=days, value=days[0] if days else None,
+                                   clearable=False)], className="control"),
+            html.Div([html.Label("Group by"),
+                      dcc.RadioItems(id=ids.DG_POP_BY, value="station", inline=True,
+                                     options=[{"label": f" {b}", "value": b} for b in ("station", "batch", "day")])],
+                     className="control"),
+            html.Button("Diagnose the population", id=ids.DG_POP_RUN, className="primary"),
+        ], className="controls"),
+        html.Div(id=ids.DG_POP_STATUS),
+        graph_card(ids.DG_POPULATION, figures.empty_figure("press 'Diagnose the population'")),
+    ])
+
+
+@callback(Output(ids.DG_MESSAGE, "children"), Output(ids.DG_CANDIDATES, "rowData"),
+          Output(ids.DG_SWITCHES, "value"), Output(ids.DG_STATE, "data"),
+          Input(ids.DG_GO, "n_clicks"), Input(ids.DG_SERIAL, "n_submit"), State(ids.DG_SERIAL, "value"),
+          State(ids.SESSION, "data"), background=True,
+          running=[(Output(ids.DG_MESSAGE, "children"), message("Diagnosing: fitting every known effect…"), None)])
+def run_diagnosis(_clicks, _submit, serial, session):
+    from rackqc.read import diagnosis
+
+    serial = (serial or "").strip()
+    if not serial:
+        return message("Type a gear-set serial and press Diagnose.", "info"), [], [], None
+    try:
+        view = gear_set_view(session, serial)
+    except NotInStore as exc:
+        return message(str(exc), "error"), [], [], None
+    if diagnosis.TEST not in view.runs:
+        return message(f"Gear set {serial} has no rack-drive run to diagnose.", "error"), [], [], None
+    report = session_cache().get(session, ("diagnosis", serial), lambda: diagnosis.diagnosis_report(view))
+    missing = ", ".join(report["missing"]) or "none of the known effects"
+    text = (f"Gear set {serial}: the diagnosis concludes missing: {missing}. Switch an effect on below to refit "
+            "the prediction with it and see the out-of-sample error before and after.")
+    rows = diagnosis.candidates_table(report).to_dict("records")
+    return message(text, "info"), rows, [], {"serial": serial}
+
+
+@callback(Output(ids.graph(ids.DG_ERROR), "figure"), Output(ids.graph(ids.DG_ANGLE), "figure"),
+          Output(ids.graph(ids.DG_SPECTRUM), "figure"), Output(ids.DG_ERROR_TEXT, "children"),
+          Input(ids.DG_STATE, "data"), Input(ids.DG_SWITCHES, "value"), Input(ids.DG_CHANNEL, "value"),
+          State(ids.SESSION, "data"), background=True, prevent_initial_call=True,
+          running=[(Output(ids.DG_ERROR_TEXT, "children"), "Refitting…", None)])
+def switch_effects(state, effects, channel, session):
+    from rackqc.read import diagnosis
+
+    if not state:
+        return no_update, no_update, no_update, ""
+    serial, effects = state["serial"], sorted(effects or [])
+    view = gear_set_view(session, serial)
+    switched = session_cache().get(session, ("switch", serial, tuple(effects)),
+                                   lambda: diagnosis.switch(view, effects))
+    if channel not in switched.rows:
+        blank = figures.empty_figure(f"the rack-drive run has no {figures.LABELS[channel]}")
+        return figures.error_figure(switched.oos_before, switched.oos_after, switched.effects), blank, blank, ""
+    domain = diagnosis.angle_domain(view, switched, channel)
+    short = diagnosis.SHORT[channel]
+    before, after = switched.oos_before[short], switched.oos_after[short]
+    unit = figures.UNITS[channel]
+    if switched.effects:
+        change = 100 * (after - before) / before if before else 0.0
+        text = (f"Out-of-sample {figures.LABELS[channel]} error: {before:.3g} {unit} without effects → "
+                f"{after:.3g} {unit} with {', '.join(switched.effects)} ({change:+.0f} %).")
+    else:
+        text = f"Out-of-sample {figures.LABELS[channel]} error of the baseline model: {before:.3g} {unit}."
+    return (figures.error_figure(switched.oos_before, switched.oos_after if switched.effects else None,
+                                 switched.effects),
+            figures.angle_figure(domain["angle"], domain["before"], domain["after"], domain["averages"], channel),
+            figures.spectrum_figure(domain["spectra"], channel), text)
+
+
+@callback(Output(ids.graph(ids.DG_POPULATION), "figure"), Output(ids.DG_POP_STATUS, "children"),
+          Input(ids.DG_POP_RUN, "n_clicks"), State(ids.DG_POP_DAY, "value"), State(ids.DG_POP_BY, "value"),
+          State(ids.SESSION, "data"), background=True, prevent_initial_call=True,
+          progress=[Output(ids.DG_POP_STATUS, "children")],
+          running=[(Output(ids.DG_POP_RUN, "disabled"), True, False)])
+def population(set_progress, _clicks, day, by, session):
+    from rackqc.read import diagnosis
+
+    if not day:
+        return figures.empty_figure("no test day"), message("No bench runs in the store yet.", "warning")
+
+    def compute():
+        views, total = load_selection(store(), queries.Filters(day_from=date.fromisoformat(day),
+                                                               day_to=date.fromisoformat(day)), POPULATION_LIMIT)
+        reports = []
+        for i, view in enumerate(v for v in views if diagnosis.TEST in v.runs):
+            set_progress(message(f"Diagnosing gear set {i + 1} of {len(views)}…"))
+            reports.append(session_cache().get(session, ("diagnosis", view.info["serial"]),
+                                               lambda: diagnosis.diagnosis_report(view)))
+        return reports, total
+
+    reports, total = session_cache().get(session, ("population", day), compute)
+    groups = diagnosis.population(reports, by)
+    note = f"{len(reports)} gear sets of {day} diagnosed" + (f" (the latest of {total})" if total > len(reports)
+                                                              else "") + "."
+    return figures.population_figure(groups, by), message(note, "info")

@@ -1,0 +1,96 @@
+"""Statistics: yield by ISO 1328-1 class, the functional checks, and process capability per
+CMM characteristic, for a selection of days, batch and bench station."""
+
+from __future__ import annotations
+
+from datetime import date
+
+import dash
+import dash_ag_grid as dag
+import numpy as np
+from dash import Input, Output, State, callback, dcc, html
+
+from rackqc.dashboard import figures, ids
+from rackqc.dashboard.components import graph_card, message, page_header
+from rackqc.dashboard.context import session_cache, store
+from rackqc.read import queries
+
+dash.register_page(__name__, path="/statistics", name="Statistics", title="rackqc · Statistics", order=4)
+
+CAPABILITY_COLUMNS = [
+    {"field": "kind", "headerName": "Characteristic"}, {"field": "unit", "headerName": "Unit"},
+    {"field": "n", "headerName": "Values"}, {"field": "mean", "headerName": "Mean deviation"},
+    {"field": "std", "headerName": "Std deviation"}, {"field": "lower", "headerName": "Lower tol."},
+    {"field": "upper", "headerName": "Upper tol."}, {"field": "cp", "headerName": "Cp"},
+    {"field": "cpk", "headerName": "Cpk"},
+]
+
+
+def layout(**_query):
+    with store().connect() as conn:
+        days = queries.test_days(conn)
+        batches = queries.distinct_values(conn, "batch")
+        stations = queries.distinct_values(conn, "station")
+    first, last = (days[-1], days[0]) if days else (None, None)
+    return html.Div([
+        page_header("Statistics", "Quality of a selection of production: how many racks reach each ISO 1328-1 "
+                                  "class, how the functional checks come out, and how capable the rack process "
+                                  "is per CMM characteristic."),
+        html.Div([
+            html.Div([html.Label("Test days"),
+                      dcc.DatePickerRange(id=ids.ST_DAYS, start_date=first, end_date=last, min_date_allowed=first,
+                                          max_date_allowed=last, display_format="YYYY-MM-DD")], className="control"),
+            html.Div([html.Label("Rack batch"),
+                      dcc.Dropdown(id=ids.ST_BATCH, options=batches, placeholder="all batches")], className="control"),
+            html.Div([html.Label("Bench station"),
+                      dcc.Dropdown(id=ids.ST_STATION, options=stations, placeholder="all stations")],
+                     className="control"),
+        ], className="controls"),
+        html.Div(id=ids.ST_STATUS),
+        html.Div([graph_card(ids.ST_YIELD, figures.empty_figure("grading racks…")),
+                  graph_card(ids.ST_CHECKS, figures.empty_figure("judging gear sets…"))], className="row"),
+        graph_card(ids.ST_CAPABILITY, figures.empty_figure("")),
+        dag.AgGrid(id=ids.ST_CAPABILITY_TABLE, columnDefs=CAPABILITY_COLUMNS, rowData=[],
+                   defaultColDef={"resizable": True, "sortable": True, "flex": 1}, style={"height": "260px"}),
+    ])
+
+
+def _filters(start, end, batch, station) -> queries.Filters:
+    return queries.Filters(day_from=date.fromisoformat(start[:10]) if start else None,
+                           day_to=date.fromisoformat(end[:10]) if end else None, batch=batch or None,
+                           station=station or None)
+
+
+@callback(Output(ids.graph(ids.ST_CAPABILITY), "figure"), Output(ids.ST_CAPABILITY_TABLE, "rowData"),
+          Input(ids.ST_DAYS, "start_date"), Input(ids.ST_DAYS, "end_date"), Input(ids.ST_BATCH, "value"),
+          Input(ids.ST_STATION, "value"))
+def capability(start, end, batch, station):
+    with store().connect() as conn:
+        moments = queries.capability(conn, _filters(start, end, batch, station))
+    table = figures.capability_table(moments)
+    rows = table.drop(columns=["mean_square"]).round(4).replace([np.inf, -np.inf], None)
+    return figures.capability_figure(table), rows.astype(object).where(rows.notna(), None).to_dict("records")
+
+
+@callback(Output(ids.graph(ids.ST_YIELD), "figure"), Output(ids.graph(ids.ST_CHECKS), "figure"),
+          Output(ids.ST_STATUS, "children"),
+          Input(ids.ST_DAYS, "start_date"), Input(ids.ST_DAYS, "end_date"), Input(ids.ST_BATCH, "value"),
+          Input(ids.ST_STATION, "value"), State(ids.SESSION, "data"), background=True,
+          running=[(Output(ids.ST_STATUS, "children"), message("Counting classes and flags…"), None)])
+def quality(start, end, batch, station, session):
+    filters = _filters(start, end, batch, station)
+
+    def compute():
+        # Stored by the quality stage (rackqc nightly), counted in SQL over the whole selection.
+        with store().connect() as conn:
+            return queries.stored_classes(conn, filters), queries.stored_flag_counts(conn, filters)
+
+    classes, counts = session_cache().get(session, ("statistics", filters), compute)
+    max_class = min((p.limits.iso1328_grade_max for p in store().products().values()), default=11)
+    n_sets = int(counts.groupby("check_name")["n"].sum().max()) if not counts.empty else 0
+    note = (f"{len(classes):,} racks graded and {n_sets:,} gear sets judged by the quality stage."
+            if len(classes) or n_sets else "No stored classes or flags for this selection: run `rackqc quality` "
+                                            "(rackqc nightly runs it).")
+    return (figures.yield_figure(classes, max_class),
+            figures.flag_totals_figure(counts, "Functional checks of the selection", checks=list(queries.CHECKS)),
+            message(note, "info" if len(classes) or n_sets else "warning"))

@@ -1,0 +1,118 @@
+"""The bench's vocabulary: its two tests and the channels they record, in one table.
+
+Every package names a channel, its unit, its plant word and its columns from
+here (docs/architecture.md, "One vocabulary"). A channel's ``unit`` is the
+store's canonical unit code (ASCII, parsed by pint: ``um``, ``N*m``); its
+``symbol`` is the one spelling shown to people, on every page, table and CSV
+header (µm, N·m).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import StrEnum
+
+
+class BenchTest(StrEnum):
+    """The two end-of-line tests (seed §3; docs/formats.md, "Bench logs")."""
+
+    RACK_DRIVE = "rack_drive"       # a linear drive moves the rack, the pinion turns freely
+    PINION_DRIVE = "pinion_drive"   # the input shaft is turned, the rack moves freely
+
+    @property
+    def label(self) -> str:
+        """'rack drive': the plant's words."""
+        return self.value.replace("_", " ")
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One bench channel.
+
+    name: the store's column name (``yoke_position``). short: the diagnosis
+    report's name (``yoke``). unit: canonical unit code; symbol: as shown.
+    label: the plant's word (``yoke travel``). tdms_name: the channel's name in
+    an NI TDMS file. free_zero: its zero is arbitrary in each file, so a
+    comparison fits one offset per file (docs/formats.md). prediction: the
+    field of :class:`rackqc.physics.prediction.Prediction` that predicts it;
+    rms_column: its model-error column of the ``predictions`` table.
+    resolution: the step values are rounded to for display and export, in
+    the canonical unit (about a tenth of a bench's sensor noise).
+    """
+
+    name: str
+    short: str
+    unit: str
+    symbol: str
+    label: str
+    tdms_name: str | None
+    free_zero: bool = False
+    prediction: str | None = None
+    rms_column: str | None = None
+    resolution: float = 1e-3
+
+    def axis_title(self) -> str:
+        """'yoke travel (µm)'."""
+        return f"{self.label} ({self.symbol})"
+
+    def header(self) -> str:
+        """'yoke travel [µm]': a CSV column header."""
+        return f"{self.label} [{self.symbol}]"
+
+
+#: Every channel, in the order a bench file lists them.
+CHANNELS: dict[str, Channel] = {c.name: c for c in (
+    Channel("time", "time", "s", "s", "time", None, resolution=1e-3),
+    Channel("rack_position", "position", "mm", "mm", "rack position", "Rack position", resolution=1e-3),
+    Channel("pinion_angle", "angle", "deg", "deg", "pinion angle", "Pinion angle", free_zero=True, resolution=1e-3),
+    Channel("rack_roll", "roll", "deg", "deg", "rack roll", "Rack roll", free_zero=True,
+            prediction="rack_roll_deg", rms_column="roll_rms_deg", resolution=1e-5),
+    Channel("yoke_position", "yoke", "um", "µm", "yoke travel", "Yoke position", free_zero=True,
+            prediction="yoke_position_um", rms_column="yoke_rms_um", resolution=0.01),
+    Channel("rack_force", "force", "N", "N", "rack force", "Rack force",
+            prediction="rack_force_N", rms_column="force_rms_N", resolution=0.01),
+    Channel("pinion_torque", "torque", "N*m", "N·m", "pinion torque", "Pinion torque",
+            prediction="pinion_torque_Nm", rms_column="torque_rms_Nm", resolution=1e-4),
+)}
+
+#: The channels a model predicts, in the table's order.
+PREDICTED: tuple[str, ...] = tuple(n for n, c in CHANNELS.items() if c.prediction)
+#: Channels whose zero is arbitrary per file (one fitted offset per file and channel).
+FREE_ZERO: tuple[str, ...] = tuple(n for n, c in CHANNELS.items() if c.free_zero and c.prediction)
+#: What each test records besides time (docs/formats.md, "Bench logs").
+RECORDED: dict[BenchTest, tuple[str, ...]] = {
+    BenchTest.RACK_DRIVE: ("rack_position", "pinion_angle", "rack_roll", "yoke_position", "rack_force"),
+    BenchTest.PINION_DRIVE: ("pinion_angle", "pinion_torque", "rack_position"),
+}
+#: Canonical channel name -> canonical unit code.
+CHANNEL_UNITS: dict[str, str] = {n: c.unit for n, c in CHANNELS.items()}
+#: Canonical channel name -> the diagnosis report's short name, and back.
+SHORT_NAMES: dict[str, str] = {n: CHANNELS[n].short for n in PREDICTED}
+BY_SHORT: dict[str, Channel] = {c.short: c for c in CHANNELS.values()}
+
+#: The TDMS group every bench file keeps its channels in.
+TDMS_GROUP = "Bench"
+#: Canonical channel name -> TDMS channel name.
+TDMS_NAMES: dict[str, str] = {n: c.tdms_name for n, c in CHANNELS.items() if c.tdms_name}
+
+#: Unit code -> the one spelling shown to people.
+SYMBOLS: dict[str, str] = {"um": "µm", "µm": "µm", "mm": "mm", "deg": "deg", "°": "deg", "N": "N", "N*m": "N·m",
+                           "Nm": "N·m", "N·m": "N·m", "s": "s"}
+
+#: The source of the measured series in a frame of series (``measured:rack_roll``).
+MEASURED = "measured"
+
+
+def channel(name: str) -> Channel:
+    """The channel of a canonical or short name ('yoke_position' or 'yoke'); KeyError if neither."""
+    return CHANNELS[name] if name in CHANNELS else BY_SHORT[name]
+
+
+def symbol(unit: str) -> str:
+    """The displayed spelling of a unit code: 'um' -> 'µm', 'N*m' -> 'N·m'; others as given."""
+    return SYMBOLS.get(unit, unit)
+
+
+def series_column(source: str, channel_name: str) -> str:
+    """The column of one source's series in a wide frame: 'analytical:rack_roll'."""
+    return f"{source}:{channel_name}"

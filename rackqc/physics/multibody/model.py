@@ -1,0 +1,267 @@
+"""The lightweight quasi-static multibody model: CMM rack -> bench channels
+(docs/physics.md, "Lightweight multibody model"; seed §4; docs/models.md, "Multibody model").
+
+Like :class:`~rackqc.physics.analytical.AnalyticalModel` the object holds
+only parameters; ``predict`` returns the same :class:`Prediction`, ``solve``
+the :class:`MultibodyResult` with what only this model knows (pinion angle,
+per-tooth forces, equilibrium residual).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import Product
+from rackqc.physics.analytical import per_space_values
+from rackqc.physics.geometry import RackGeometry
+from rackqc.physics.interpolate import along_stroke
+from rackqc.physics.multibody.channels import drive_force_N, flank_friction_mu
+from rackqc.physics.multibody.contact import CHORD_FACET_MM, RACK_PINION_STIFFNESS_N_PER_MM, flank_stiffness
+from rackqc.physics.multibody.equilibrium import (
+    FREE,
+    ROLL,
+    THETA,
+    S,
+    W,
+    balance,
+    contact_set,
+    contact_state,
+    flank_forces,
+    spaces_in_reach,
+)
+from rackqc.physics.multibody.pinion_surface import PinionFlanks, pinion_flanks
+from rackqc.physics.multibody.rack_flanks import FlankPlanes, rack_flank_planes
+from rackqc.physics.multibody.solver import newton
+from rackqc.physics.prediction import Prediction
+from rackqc.physics.roll import BENCH_ROLL_PER_BODY_ROLL
+
+_UM_PER_MM = 1000.0
+#: Rack positions per batch: Newton's arrays for a few hundred positions stay in cache;
+#: past a few thousand the cost per position doubles (docs/performance.md).
+CHUNK_POSITIONS = 256
+#: Newton step caps per coordinate (w mm, φ rad, θ rad, s mm): a few µm of
+#: penetration each, so a step never jumps far past a change of contact set.
+_STEP_CAP = np.array([5e-3, 5e-4, 5e-4, 5e-3])
+
+
+@dataclass(frozen=True, eq=False)
+class MultibodyResult:
+    """One bench run as the multibody model sees it, arrays per sample (n_samples, ...).
+
+    prediction: the bench channels (:class:`Prediction`, per_space None).
+    rack_position_mm: rack position s (imposed in the rack drive, solved in the pinion drive).
+    pinion_angle_deg: pinion angle θ, deg, zero where pinion tooth 0 is centred in
+        the middle space; grows by 360° per ``travel_per_rev_mm`` of s.
+    transmission_error_um: r_p θ - (s - y_ref), µm on the pitch circle: how far the
+        pinion leads the rigid perfect mesh (y_ref: the middle space's position).
+    tooth_force_N (n_samples, z, 2): normal force on each pinion tooth's flank
+        facing -y (meets the rack's L flanks) and +y (R flanks), N.
+    normal_force_N: sum of all contact normal forces, N.
+    yoke_force_N: yoke spring force, preload + rate · yoke travel, N.
+    mesh_drive_N: the conservative part of the drive load, N: what the drive must
+        push against the mesh and yoke potential to move s on (∂U/∂s in the rack
+        drive, ∂U/∂θ / r_p in the pinion drive); friction comes on top.
+    potential_Nmm: the potential U at equilibrium, N·mm: elastic energy of the
+        contacts plus the yoke spring's work from the rigid perfect mesh (w = 0).
+    residual (n_samples, 3): equilibrium residual ∂U/∂q in the free coordinates
+        (w: N; φ, θ: N·mm; s: N), the convergence diagnostic.
+    iterations: Newton iterations of the sample's position.
+    converged: the residual met the tolerance (the channels are NaN where not).
+    """
+
+    prediction: Prediction
+    rack_position_mm: np.ndarray
+    pinion_angle_deg: np.ndarray
+    transmission_error_um: np.ndarray
+    tooth_force_N: np.ndarray
+    normal_force_N: np.ndarray
+    yoke_force_N: np.ndarray
+    mesh_drive_N: np.ndarray
+    potential_Nmm: np.ndarray
+    residual: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
+
+
+class MultibodyModel:
+    """Quasi-static rack-pinion-yoke equilibrium for one product (seed §4).
+
+    nodes: Gauss nodes on each loaded interval of each flank piece, the one
+    discretisation along the face (flank_line: the face is not sampled; 2 already
+    integrate the active profile exactly, 4 the edges within 0.01 %,
+    docs/models.md). exponent: a of K δ^a. stiffness_N_per_mm: the seed's K
+    (Table 2), read per node of facets of facet_size_mm along the contact, as
+    RecurDyn applies it: a flank pressed evenly along its face width b is
+    K b / h stiff (:attr:`flank_stiffness_N_per_mm`). The default facet is the
+    coarsest flat one that follows the pinion's involute within 1 µm
+    (contact.CHORD_FACET_MM); None reads K as that of one whole flank
+    (docs/models.md, "Seed benchmark").
+    tip_diameter_mm, form_diameter_mm: the pinion's active profile
+    (:func:`pinion_flanks` has the defaults). mesh_mu_flank:
+    Coulomb coefficient on the flank normal forces; None converts the
+    product's mesh_mu (:func:`flank_friction_mu`). tolerance: equilibrium
+    residual, relative to the preload (N) and preload · r_p (N·mm).
+    """
+
+    #: Bumped when a change of the code changes the predictions (compute recomputes them).
+    #: 2: the line load integrated along the face (flank_line), K per node of chord facets.
+    REVISION = 2
+
+    def __init__(self, product: Product, nodes: int = 4, exponent: float = 1.0,
+                 stiffness_N_per_mm: float = RACK_PINION_STIFFNESS_N_PER_MM,
+                 facet_size_mm: float | None = CHORD_FACET_MM,
+                 tip_diameter_mm: float | None = None, form_diameter_mm: float | None = None,
+                 mesh_mu_flank: float | None = None, tolerance: float = 1e-6, max_iterations: int = 40):
+        self.product = product
+        self.nodes = nodes
+        self.exponent = exponent
+        self.stiffness_N_per_mm = stiffness_N_per_mm
+        self.facet_size_mm = facet_size_mm
+        self.tip_diameter_mm = tip_diameter_mm
+        self.form_diameter_mm = form_diameter_mm
+        self.mesh_mu_flank = mesh_mu_flank
+        self.tolerance = tolerance
+        self.max_iterations = max_iterations
+
+    @property
+    def flank_stiffness_N_per_mm(self) -> float:
+        return flank_stiffness(self.stiffness_N_per_mm, self.product.rack.face_width_mm, self.facet_size_mm)
+
+    def flanks(self) -> PinionFlanks:
+        return pinion_flanks(self.product, self.tip_diameter_mm, self.form_diameter_mm)
+
+    def predict(self, rack: RackGeometry, kin: Kinematics, drive: str = "rack_drive") -> Prediction:
+        """Bench channels of one gear set, arrays (n_samples,): yoke µm, roll deg, force N, torque N·m."""
+        return self.solve(rack, kin, drive).prediction
+
+    def solve(self, rack: RackGeometry, kin: Kinematics, drive: str = "rack_drive") -> MultibodyResult:
+        """Equilibrium at every sample of ``kin`` (see :class:`MultibodyResult`).
+
+        drive "rack_drive": s = kin.rack_position_mm imposed, θ free;
+        "pinion_drive": θ imposed, s free. The bench's pinion-angle zero is
+        arbitrary, so the imposed θ is the nominal one of kin.rack_position_mm
+        (which Kinematics.pinion_drive derives from its angle). Samples at the
+        same position share one solution: without friction in the equilibrium
+        the two strokes meet the same state, and friction is applied after.
+        NaN outside the measured spaces [y_1, y_N], where a space within reach
+        lacks a CMM value, or where Newton did not converge.
+        """
+        if drive not in FREE:
+            raise ValueError(f"drive must be one of {sorted(FREE)}, got {drive!r}")
+        flanks = self.flanks()
+        planes = rack_flank_planes(self.product, rack)
+        s_unique, back = np.unique(np.asarray(kin.rack_position_mm, dtype=float), return_inverse=True)
+        blocks = [self._equilibria(planes, flanks, rack, s_unique[k:k + CHUNK_POSITIONS], drive)
+                  for k in range(0, s_unique.size, CHUNK_POSITIONS)]
+        solved = [np.concatenate(parts)[back] for parts in zip(*blocks)]
+        pose, tooth, drive_load, energy, residual, iterations, converged = solved
+        for values in (pose, tooth, drive_load, energy):
+            values[~converged] = np.nan
+        return self._result(pose, tooth, drive_load, energy, residual, iterations, converged,
+                            planes.position_mm[planes.position_mm.size // 2], kin.direction, flanks)
+
+    def _equilibria(self, planes: FlankPlanes, flanks: PinionFlanks, rack: RackGeometry,
+                    s_nominal: np.ndarray, drive: str):
+        """Poses (n, 4), flank forces (n, z, 2), drive load (n,), potential (n,), residual,
+        iterations, converged."""
+        y = planes.position_mm
+        ordered = bool(np.all(np.isfinite(y)) and np.all(np.diff(y) > 0))
+        inside = ordered & (s_nominal >= y[0]) & (s_nominal <= y[-1])
+        reference = y.size // 2
+        start = start_poses(self, planes, flanks, rack, np.where(inside, s_nominal, y[reference]),
+                            reference, drive)
+        contacts = contact_set(planes, flanks, start, reference, self.flank_stiffness_N_per_mm)
+        usable = inside & _reach_is_measured(planes, flanks, start[:, S])
+        free = FREE[drive]
+        yoke = self.product.yoke
+        subset = {"rows": None, "contacts": contacts}
+
+        def evaluate(q, rows):
+            # Converged positions leave the batch: keep only the flanks of the others.
+            if subset["rows"] is None or not np.array_equal(subset["rows"], rows):
+                keep = np.zeros(start.shape[0], dtype=bool)
+                keep[rows] = True
+                subset.update(rows=rows.copy(), contacts=contacts.of_rows(keep))
+            pose = start[rows].copy()
+            pose[:, free] = q
+            state = contact_state(subset["contacts"], flanks, pose, self.exponent, self.nodes)
+            residual, jacobian = balance(subset["contacts"], state, pose, free, yoke.preload_N,
+                                         yoke.spring_rate_N_per_mm)
+            return residual, jacobian, self._potential(state, pose)
+
+        moment_scale = yoke.preload_N * flanks.pitch_radius_mm
+        scale = np.array([yoke.preload_N, moment_scale, moment_scale, yoke.preload_N])[list(free)]
+        solved = newton(evaluate, start[:, free], scale, _STEP_CAP[list(free)],
+                        self.tolerance, self.max_iterations)
+        pose = start.copy()
+        pose[:, free] = solved.solution
+        state = contact_state(contacts, flanks, pose, self.exponent, self.nodes)
+        # The coordinate the test drives: its ∂U is the load the drive must give.
+        driven = S if drive == "rack_drive" else THETA
+        load = np.bincount(state.row, state.force_N * state.gradient[driven], pose.shape[0])
+        if driven == THETA:
+            load = load / flanks.pitch_radius_mm
+        energy = self._potential(state, pose)
+        return (pose, flank_forces(contacts, state, pose.shape[0], flanks.teeth), load, energy,
+                solved.residual, solved.iterations, solved.converged & usable)
+
+    def _potential(self, state, pose: np.ndarray) -> np.ndarray:
+        """U at poses (n, 4), N·mm: ∫ K δ^a dδ = f δ / (a + 1) per node, and the spring's
+        preload·w + rate·w²/2."""
+        yoke = self.product.yoke
+        contacts = np.bincount(state.row, state.force_N * np.maximum(state.penetration_mm, 0.0), pose.shape[0])
+        return (contacts / (self.exponent + 1.0) + yoke.preload_N * pose[:, W]
+                + 0.5 * yoke.spring_rate_N_per_mm * pose[:, W] ** 2)
+
+    def _result(self, pose, tooth, drive_load, energy, residual, iterations, converged, reference_mm,
+                direction, flanks: PinionFlanks) -> MultibodyResult:
+        product = self.product
+        yoke_force = product.yoke.preload_N + product.yoke.spring_rate_N_per_mm * pose[:, W]
+        normal = tooth.sum(axis=(1, 2))
+        mu = flank_friction_mu(product) if self.mesh_mu_flank is None else self.mesh_mu_flank
+        force, torque = drive_force_N(product, direction, yoke_force, normal, drive_load, mu)
+        roll_deg = BENCH_ROLL_PER_BODY_ROLL * np.degrees(pose[:, ROLL])
+        prediction = Prediction(pose[:, W] * _UM_PER_MM, roll_deg, force, torque)
+        lead_um = (flanks.pitch_radius_mm * pose[:, THETA] - (pose[:, S] - reference_mm)) * _UM_PER_MM
+        return MultibodyResult(prediction, pose[:, S], np.degrees(pose[:, THETA]), lead_um, tooth, normal,
+                               yoke_force, drive_load, energy, residual, iterations, converged)
+
+
+def start_poses(model: MultibodyModel, planes: FlankPlanes, flanks: PinionFlanks, rack: RackGeometry,
+                s_nominal: np.ndarray, reference: int, drive: str) -> np.ndarray:
+    """Newton's starting poses (n, 4) = (w, φ, θ, s) at nominal rack positions s (mm).
+
+    w: the analytical model's yoke travel (seed eq. 16, rigid) less the mesh's
+    own compression under the preload (both sides, each a flank of stiffness
+    K_flank along the whole face: F = 2 K_flank sin²α w); no roll; θ and s where the
+    accumulated pitch has moved the space under the pinion (the rack drive
+    turns the pinion back to meet it, the pinion drive slides the rack on).
+    """
+    product = model.product
+    y = planes.position_mm
+    cdv_um = along_stroke(y, per_space_values(product, rack).cdv_total_um, s_nominal)
+    sin_a = math.sin(math.radians(product.rack.normal_pressure_angle_deg))
+    squeeze = product.yoke.preload_N / (2.0 * model.flank_stiffness_N_per_mm * sin_a ** 2)
+    shift = np.nan_to_num(np.interp(s_nominal, y, planes.centre_mm - y))
+    start = np.zeros((s_nominal.size, 4))
+    start[:, W] = np.nan_to_num(cdv_um) / _UM_PER_MM - 1.2 * squeeze
+    start[:, THETA] = (s_nominal - y[reference]) / flanks.pitch_radius_mm
+    start[:, S] = s_nominal
+    if drive == "rack_drive":
+        start[:, THETA] -= shift / flanks.pitch_radius_mm
+    else:
+        start[:, S] += shift
+    return start
+
+
+def _reach_is_measured(planes: FlankPlanes, flanks: PinionFlanks, s: np.ndarray) -> np.ndarray:
+    """Whether every space the rack has within the pinion's reach of positions s has its CMM values."""
+    n = planes.position_mm.size
+    reach = spaces_in_reach(flanks)
+    space = np.searchsorted(planes.position_mm, s, side="right")[:, None] + np.arange(-reach, reach)
+    present = (space >= 0) & (space < n)
+    return np.all(~present | planes.valid[np.clip(space, 0, n - 1)], axis=1)

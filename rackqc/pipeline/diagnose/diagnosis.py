@@ -1,0 +1,210 @@
+"""Diagnose one bench run: which known effects the residual needs, and what is left.
+
+``diagnose`` chains pure steps: residuals -> noise models -> candidate terms
+-> forward selection -> unexplained structure, and returns a frozen
+:class:`Diagnosis` whose :meth:`~Diagnosis.to_json` is the stored report.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from dataclasses import asdict, dataclass, field
+from typing import Iterable, Mapping, Sequence
+
+import numpy as np
+
+from rackqc.domain.kinematics import Kinematics, mesh_phase
+from rackqc.domain.product import Product
+from rackqc.effects.base import EffectContext
+from rackqc.physics.geometry import RackGeometry
+from rackqc.physics.prediction import Prediction
+from rackqc.pipeline.diagnose.candidates import EffectSpec, resolve_effects
+from rackqc.pipeline.diagnose.fit import model_residuals
+from rackqc.pipeline.diagnose.floor import Floor, refine_floor
+from rackqc.pipeline.diagnose.problem import Problem, build_problem
+from rackqc.pipeline.diagnose.residuals import raw_residuals, remove_offset, rms
+from rackqc.pipeline.diagnose.rundata import SHORT_NAMES, UNITS, RunData
+from rackqc.pipeline.diagnose.selection import DELTA_BIC_THRESHOLD, Candidate, Selection, forward_select
+from rackqc.pipeline.diagnose.structure import Structure, describe_structure
+
+#: A channel is structured when its residual RMS exceeds the noise floor by this factor.
+STRUCTURE_MARGIN = 1.25
+SHORT_TO_CANONICAL = {short: name for name, short in SHORT_NAMES.items()}
+
+
+@dataclass(frozen=True)
+class ChannelReport:
+    """One channel: residual RMS after the file offset, its noise floor, and whether it holds structure.
+
+    rms_after: RMS left after the effects concluded missing. sensor_noise,
+    space_noise: the two parts of the floor (docs/diagnosis.md).
+    """
+
+    channel: str
+    unit: str
+    rms_residual: float
+    noise_floor: float
+    structured: bool
+    rms_after: float
+    sensor_noise: float
+    space_noise: float
+    n_samples: int
+
+
+@dataclass(frozen=True, eq=False)
+class Diagnosis:
+    """The diagnosis of one bench run (see :meth:`to_dict` for the stored form).
+
+    mesh_phase: :func:`~rackqc.domain.kinematics.mesh_phase` of the run; below
+    about 0.05 a per-tooth pinion pattern cannot be told from CMM scatter.
+    note: why nothing could be diagnosed, when no channel has a residual.
+    """
+
+    gear_set: str
+    model: str
+    test: str
+    channels: tuple[ChannelReport, ...]
+    candidates: tuple[Candidate, ...]
+    missing: tuple[str, ...]
+    unexplained: tuple[Structure, ...]
+    meta: Mapping[str, str] = field(default_factory=dict)
+    threshold: float = DELTA_BIC_THRESHOLD
+    mesh_phase: float = float("nan")
+    note: str = ""
+
+    def to_dict(self) -> dict:
+        """The report as JSON-ready data: ``gear_set``, ``model``, ``channels`` (by short name),
+        ``candidates``, ``missing``, ``unexplained``, and ``test``, ``meta``, ``method``."""
+        return {
+            "gear_set": self.gear_set, "model": self.model, "test": self.test, "meta": dict(self.meta),
+            "method": {"criterion": "delta_bic", "threshold": self.threshold, "structure_margin": STRUCTURE_MARGIN},
+            "mesh_phase": _clean(self.mesh_phase), "note": self.note,
+            "channels": {SHORT_NAMES[c.channel]: _clean(asdict(c) | {"channel": SHORT_NAMES[c.channel]})
+                         for c in self.channels},
+            "candidates": [_candidate_dict(c) for c in self.candidates],
+            "missing": list(self.missing),
+            "unexplained": [_clean({"channel": SHORT_NAMES[s.channel], "description": s.description,
+                                    "fraction_of_residual": s.fraction_of_residual, "domain": s.domain,
+                                    "detail": s.detail}) for s in self.unexplained],
+        }
+
+    def to_json(self, **kwargs) -> str:
+        """:meth:`to_dict` as JSON text."""
+        return json.dumps(self.to_dict(), ensure_ascii=False, **kwargs)
+
+    @classmethod
+    def from_json(cls, data: str | Mapping) -> "Diagnosis":
+        """The Diagnosis back from :meth:`to_json` text (or :meth:`to_dict` data)."""
+        d = json.loads(data) if isinstance(data, str) else data
+        channels = tuple(ChannelReport(**(v | {"channel": SHORT_TO_CANONICAL[k]})) for k, v in d["channels"].items())
+        candidates = tuple(Candidate(
+            name=c["effect"], channels=tuple(SHORT_TO_CANONICAL[x] for x in c["channels"]),
+            criterion=c["criterion"], explained_fraction=c["explained_fraction"],
+            explained_by_channel={SHORT_TO_CANONICAL[k]: v for k, v in c["explained_by_channel"].items()},
+            params=c["params"], stderr=c["stderr"], plausible=c["plausible"], problems=tuple(c["problems"]),
+            selected=c["selected"], step=c["step"], k=c["k"], units=c.get("units", {}),
+            amplitudes=tuple(c.get("amplitude_params", ()))) for c in d["candidates"])
+        unexplained = tuple(Structure(SHORT_TO_CANONICAL[u["channel"]], u["domain"], u["description"],
+                                      u["fraction_of_residual"], u.get("detail", {})) for u in d["unexplained"])
+        return cls(d["gear_set"], d["model"], d.get("test", ""), channels, candidates, tuple(d["missing"]),
+                   unexplained, d.get("meta", {}), d.get("method", {}).get("threshold", DELTA_BIC_THRESHOLD),
+                   d.get("mesh_phase") if d.get("mesh_phase") is not None else float("nan"), d.get("note", ""))
+
+
+def diagnose(run_data: RunData, product: Product, rack: RackGeometry,
+             baseline_prediction: Prediction | Mapping[str, np.ndarray],
+             effects: Iterable[EffectSpec] | None = None, *, model: str = "analytical",
+             threshold: float = DELTA_BIC_THRESHOLD,
+             plugins: Sequence[str | os.PathLike] | None = None) -> Diagnosis:
+    """Diagnose one run against candidate effects (default: every registered effect).
+
+    run_data: from :func:`~rackqc.pipeline.diagnose.rundata.from_bench_run`.
+    rack: the CMM geometry the baseline was computed from (its tooth-space
+    positions carry the CMM-scatter part of the noise model).
+    baseline_prediction: the model's prediction on ``run_data.kinematics``.
+    model: name of the baseline model, for the report.
+    """
+    problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins)
+    selection = forward_select(problem, threshold=threshold)
+    remaining = model_residuals(problem, selection.final)
+    floors = refine_floor(problem, selection.final, remaining, run_data.kinematics, product, threshold)
+    channels = channel_reports(problem, remaining, floors)
+    unexplained = unexplained_structure(problem, selection, remaining, floors, run_data.kinematics, product, rack)
+    missing = tuple(c.name for c in selection.candidates if c.selected and c.plausible)
+    kin = run_data.kinematics
+    phase = mesh_phase(kin.pinion_angle_deg, kin.rack_position_mm, rack.position_mm, product.pinion.teeth)
+    note = "" if problem.channels else (
+        "nothing to compare: the baseline has no value on this run"
+        + (f" (the rack geometry misses spaces {rack.missing_spaces()})" if rack.missing_spaces() else ""))
+    return Diagnosis(run_data.gear_set, model, run_data.test, channels, selection.candidates, missing,
+                     unexplained, dict(run_data.meta), threshold, phase, note)
+
+
+def prepare(run_data: RunData, product: Product, rack: RackGeometry,
+            baseline_prediction: Prediction | Mapping[str, np.ndarray],
+            effects: Iterable[EffectSpec] | None = None,
+            plugins: Sequence[str | os.PathLike] | None = None) -> Problem:
+    """The run's diagnosis problem: residual channels, their noise models, candidate terms."""
+    predicted = baseline_prediction.channels() if isinstance(baseline_prediction, Prediction) \
+        else dict(baseline_prediction)
+    ctx = EffectContext(run_data.kinematics, product, rack, predicted)
+    return build_problem(raw_residuals(run_data, predicted), ctx, resolve_effects(effects, product, plugins))
+
+
+def channel_reports(problem: Problem, remaining: Mapping[str, np.ndarray],
+                    floors: Mapping[str, Floor]) -> tuple[ChannelReport, ...]:
+    """Per channel: RMS after the file offset, noise floor, structured or not, RMS after the missing effects."""
+    out = []
+    for name, ch in problem.channels.items():
+        noise = floors[name].noise
+        value = rms(remove_offset(ch.y)[0])
+        out.append(ChannelReport(name, UNITS[name], value, noise.floor, bool(value > STRUCTURE_MARGIN * noise.floor),
+                                 rms(remaining[name]), noise.sigma_white, noise.sigma_space, ch.n))
+    return tuple(out)
+
+
+def unexplained_structure(problem: Problem, selection: Selection, remaining: Mapping[str, np.ndarray],
+                          floors: Mapping[str, Floor], kin: Kinematics, product: Product,
+                          rack: RackGeometry) -> tuple[Structure, ...]:
+    """Structure left after the selected effects, in every channel still above its noise floor
+    (RMS beyond the margin, or a generic block still significant)."""
+    out = []
+    for name, ch in problem.channels.items():
+        floor = floors[name]
+        if not (rms(remaining[name]) > STRUCTURE_MARGIN * floor.noise.floor or floor.structured_blocks):
+            continue
+        used = [n for n in selection.selected if name in problem.channels_of(n)]
+        label = SHORT_NAMES[name] + (f" (left after {', '.join(used)})" if used else " (no candidate effect explains it)")
+        sub = Kinematics(*(np.asarray(a)[ch.rows] for a in (kin.time_s, kin.rack_position_mm, kin.direction,
+                                                              kin.pinion_angle_deg)))
+        out += describe_structure(name, label, UNITS[name], remaining[name], sub, floor.noise,
+                                  product, rack.position_mm)
+    return tuple(sorted(out, key=lambda s: -s.fraction_of_residual))
+
+
+def _candidate_dict(c: Candidate) -> dict:
+    short = [SHORT_NAMES[x] for x in c.channels]
+    return _clean({
+        "effect": c.name, "channel": "+".join(short), "explained_fraction": c.explained_fraction,
+        "criterion": c.criterion, "params": c.params, "plausible": c.plausible,
+        "channels": short, "explained_by_channel": {SHORT_NAMES[k]: v for k, v in c.explained_by_channel.items()},
+        "stderr": c.stderr, "problems": list(c.problems), "selected": c.selected, "step": c.step, "k": c.k,
+        "units": c.units, "amplitude_params": list(c.amplitudes),
+    })
+
+
+def _clean(value):
+    """JSON-safe: numpy scalars to Python, non-finite floats to None."""
+    if isinstance(value, Mapping):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, (np.bool_, bool)):
+        return bool(value)
+    if isinstance(value, (np.integer, int)):
+        return int(value)
+    if isinstance(value, (np.floating, float)):
+        return float(value) if math.isfinite(value) else None
+    return value

@@ -1,0 +1,343 @@
+"""Nightly ingestion: every inbox file into the store, whole or not at all, never lost.
+
+For each file: hash it; skip it if that content is already in (idempotent);
+read it and write its samples to Parquet (in worker processes, ahead of the
+database); write its rows in one transaction (atomic per file); then move it
+to ``archive/``. A file that fails any check goes to ``quarantine/`` with its
+error beside it and in the ingest log, and its samples are removed.
+
+Files go through in batches of :data:`BATCH`: the batch's samples are made
+durable by one file-system sync, then each file's transaction commits, then
+the files move. Killed at any point, the next run finishes the job: a
+committed file still in the inbox is recognised by its hash and only moved;
+samples written for a file whose transaction never committed are overwritten
+when it is ingested again (its run key is its content's hash).
+
+Several ingesters may share one store (one per line, docs/ingest.md): the
+content hash is unique in the ingest log, a file's transaction holds a lock on
+its hash (PostgreSQL), and a row another ingester inserted first (the same
+product, rack or gear set) makes the transaction retry and see it.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import Counter
+from dataclasses import dataclass, field, replace
+from datetime import datetime
+from functools import partial
+from itertools import islice
+from pathlib import Path
+from typing import Callable
+
+from sqlalchemy import Connection, bindparam, insert, select, text, update
+from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session, sessionmaker
+
+from rackqc.db import models
+from rackqc.db.series import SeriesStore, run_key
+from rackqc.domain.errors import ReadError
+from rackqc.domain.product import read_product
+from rackqc.pipeline.faults import storage_fault
+from rackqc.pipeline.ingest import write as store
+from rackqc.pipeline.ingest.bench_csv import read_bench_csv
+from rackqc.pipeline.ingest.bench_tdms import read_bench_tdms
+from rackqc.pipeline.ingest.calypso import read_calypso
+from rackqc.pipeline.ingest.dfq import read_dfq
+from rackqc.pipeline.ingest.filing import Destinations, destination, move, settle_waiting
+from rackqc.pipeline.ingest.inbox import InboxItem, scan, sha256_of
+from rackqc.pipeline.parallel import process_pool, windowed_map
+
+__all__ = ["BATCH", "Destinations", "EXIT_QUARANTINED", "IngestSummary", "ingest_inbox"]
+
+#: Exit status of ``rackqc ingest`` when some files were quarantined (0: all went in).
+EXIT_QUARANTINED = 3
+
+INGESTED, SKIPPED, QUARANTINED = "ingested", "skipped", "quarantined"
+
+#: Below this many files a process pool costs more to start than it saves (~1 s of imports).
+_POOL_FROM = 16
+
+#: Files per durability barrier: one sync of the series store instead of two fsyncs per file
+#: (8 ms a file on the development VM); small enough that a crash redoes little.
+BATCH = 16
+#: Files handed to the workers at a time (rackqc.pipeline.parallel.windowed_map): enough to keep them
+#: busy across a window's end, few enough that their results never pile up in this process.
+WINDOW = 64 * BATCH
+
+#: Transactions of one file tried this often when another ingester inserted the same key first.
+_ATTEMPTS = 3
+
+
+@dataclass
+class IngestSummary:
+    counts: Counter = field(default_factory=Counter)
+    errors: list[tuple[str, str]] = field(default_factory=list)   # (file, message)
+    waiting: list[str] = field(default_factory=list)
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_QUARANTINED if self.counts[QUARANTINED] else 0
+
+
+@dataclass
+class _Prepared:
+    """What a worker made of one file: the reader's record and where its samples went, or the error."""
+
+    started: datetime
+    record: object = None
+    series_path: str | None = None
+    bench: dict | None = None          # a bench run's row (store.bench_values)
+    error: str | None = None
+
+
+def ingest_inbox(inbox: Path, sessions: sessionmaker[Session], series: SeriesStore, dest: Destinations,
+                 on_file: Callable[[Path, str], None] | None = None, keymap=None,
+                 on_scan: Callable[[int], None] | None = None, workers: int | None = None) -> IngestSummary:
+    """Ingest every file below ``inbox``; ``on_scan(n_files)`` then ``on_file(path, outcome)`` report progress.
+
+    Reading and writing samples, the CPU-bound part, runs in ``workers`` processes
+    (default: one per core); the main process alone talks to the database and
+    commits the files one by one, in inbox order.
+    """
+    inbox = Path(inbox)
+    series.remove_stale_temporaries()          # what writers killed mid-file left
+    items, waiting = scan(inbox)
+    if on_scan:
+        on_scan(len(items))
+    summary = IngestSummary()
+    shas = [sha256_of(item.path) for item in items]
+    done = _already_ingested(sessions, shas)
+    todo = []
+    for item, sha in zip(items, shas):
+        if sha in done:
+            move(item, inbox, dest.archive)            # finishes a run killed after its commit
+            _report(summary, item, SKIPPED, None, on_file)
+        else:
+            todo.append((item, sha))
+    prepare = partial(_prepare, series_root=series.root, keymap=keymap)
+    with _executor(workers, len(todo)) as pool:
+        results = zip(todo, windowed_map(pool, prepare, todo, WINDOW, chunksize=2))
+        while batch := list(islice(results, BATCH)):
+            for item, outcome, error in _ingest_batch(batch, inbox, sessions, series, dest):
+                _report(summary, item, outcome, error, on_file)
+    summary.waiting = [str(p) for p in settle_waiting(waiting, inbox, dest)]
+    return summary
+
+
+def _ingest_batch(batch: list, inbox: Path, sessions, series: SeriesStore, dest: Destinations) -> list:
+    """Samples durable, then one transaction per file, then the files filed, in that order.
+
+    A crash before a file's commit leaves it in the inbox and its samples an orphan that the
+    rerun overwrites; a crash after it leaves a committed file in the inbox, which is only moved.
+    """
+    series.sync()
+    decided = []
+    for (item, sha), prepared in batch:
+        archived = destination(item.path, inbox, dest.archive, sha)
+        outcome, error = _commit(item, sha, prepared, archived, sessions, series)
+        target = archived
+        if outcome == QUARANTINED:
+            target = destination(item.path, inbox, dest.quarantine, sha)
+            if not _quarantine(item, sha, prepared, error, target, sessions, series):
+                outcome, error, target = SKIPPED, None, archived   # another ingester stored it meanwhile
+        decided.append((item, outcome, error, target))
+    for item, outcome, error, target in decided:
+        move(item, inbox, dest.quarantine if outcome == QUARANTINED else dest.archive, target)
+        if outcome == QUARANTINED:
+            target.with_name(target.name + ".error.txt").write_text(error + "\n", encoding="utf-8")
+    return [(item, outcome, error) for item, outcome, error, _ in decided]
+
+
+def _prepare(job: tuple[InboxItem, str], series_root: Path, keymap) -> _Prepared:
+    """Read one file and write its samples (durable later, per batch); runs in a worker, touches no database."""
+    item, sha = job
+    prepared = _Prepared(started=datetime.now())
+    try:
+        if item.kind is None:
+            raise ReadError(item.path, "file name", f"no reader for '{item.path.name}'",
+                            "a .dfq, *_chr.txt, .tdms, .csv or <product>.toml file")
+        record = _read(item, keymap)
+        if item.kind in ("bench_csv", "bench_tdms"):
+            prepared.series_path = _write_samples(SeriesStore(series_root), record, sha, durable=False)
+            prepared.bench = store.bench_values(record)
+            # The samples are stored: the database writer needs the header only, and sending the
+            # samples back to it cost it as much time as a file's SQL.
+            record = replace(record, columns={})
+        prepared.record = record
+    except Exception as exc:  # noqa: BLE001 - any failure quarantines the file, nothing is half-stored
+        prepared.error = _message(item.path, exc)
+    return prepared
+
+
+def _write_samples(series: SeriesStore, run, sha: str, durable: bool) -> str:
+    return series.write_run(run.meta.gear_set_serial, run_key(run.meta.test, sha), run.columns, durable=durable)
+
+
+def _commit(item: InboxItem, sha: str, prepared: _Prepared, archived: Path, sessions,
+            series: SeriesStore) -> tuple[str, str | None]:
+    """Store what was prepared in one transaction: ingested, skipped (in already) or quarantined."""
+    if prepared.error is not None:
+        return QUARANTINED, prepared.error
+    try:
+        return (INGESTED if _store(item, sha, prepared, archived, sessions, series) else SKIPPED), None
+    except Exception as exc:  # noqa: BLE001 - as in _prepare
+        return QUARANTINED, _message(item.path, exc)
+
+
+def _store(item: InboxItem, sha: str, prepared: _Prepared, archived: Path, sessions, series: SeriesStore) -> bool:
+    """The file's rows in one transaction; False if its content is in already (this inbox or another ingester's).
+
+    A unique key that another ingester inserted first (the same product, rack or gear set
+    from another line) fails the transaction: it is rolled back and tried again, now seeing that row.
+    """
+    for attempt in range(_ATTEMPTS):
+        try:
+            with sessions.begin() as session:
+                conn = session.connection()
+                _lock(conn, sha)
+                log_id = _log_row(conn, item, sha, prepared.started, INGESTED, None, archived)
+                if log_id is None:
+                    return False
+                _store_record(conn, item, prepared, log_id, series, sha)
+            return True
+        except IntegrityError:
+            if attempt == _ATTEMPTS - 1:
+                raise
+    raise AssertionError("unreachable")
+
+
+def _store_record(conn: Connection, item: InboxItem, prepared: _Prepared, log_id: int, series: SeriesStore,
+                  sha: str) -> None:
+    record = prepared.record
+    if item.kind == "product":
+        store.store_product(conn, record, log_id)
+    elif item.kind in ("dfq", "calypso"):
+        store.store_cmm(conn, record, log_id, str(item.path))
+    else:
+        store.pair_gear_set(conn, record)
+        if not series.exists(prepared.series_path):
+            # Another ingester quarantined the same content and removed the samples (we hold the lock
+            # now); the worker kept no samples, so the file (still in the inbox) is read again.
+            _write_samples(series, _read(item, keymap=None), sha, durable=True)
+        store.store_bench(conn, prepared.bench, log_id, prepared.series_path)
+
+
+def _quarantine(item: InboxItem, sha: str, prepared: _Prepared, message: str, target: Path, sessions,
+                series: SeriesStore) -> bool:
+    """Log the file as quarantined and remove its samples; False if its content was ingested meanwhile."""
+    with sessions.begin() as session:
+        conn = session.connection()
+        _lock(conn, sha)
+        if _log_row(conn, item, sha, prepared.started, QUARANTINED, message, target) is None:
+            return False
+        if prepared.series_path:
+            # Samples of a file whose rows did not commit are ours to remove: the file itself is kept.
+            series.remove(prepared.series_path)
+    return True
+
+
+def _read(item: InboxItem, keymap):
+    if item.kind in ("dfq", "calypso"):
+        reader = read_dfq if item.kind == "dfq" else read_calypso
+        return reader(item.path, keymap=keymap)
+    readers = {"product": read_product, "bench_csv": read_bench_csv, "bench_tdms": read_bench_tdms}
+    return readers[item.kind](item.path)
+
+
+def _message(path: Path, exc: Exception) -> str:
+    """A reader's error as it is; a failure no reader foresaw by its first line (the store is untouched).
+
+    A full disk or a read-only store is no fault of the file: StorageFault stops the run and the
+    file waits in the inbox instead of being quarantined (rackqc.pipeline.faults).
+    """
+    if isinstance(exc, ReadError):
+        return str(exc)
+    fault = storage_fault(exc)
+    if fault is not None:
+        raise fault from exc
+    first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
+    return f"{path}: internal error {type(exc).__name__}: {first}"
+
+
+_LOG = models.IngestLog.__table__
+_LOG_BY_SHA = select(_LOG.c.id, _LOG.c.status).where(_LOG.c.sha256 == bindparam("sha"))
+_LOG_INSERT = insert(_LOG).returning(_LOG.c.id)
+_LOG_UPDATE = update(_LOG).where(_LOG.c.id == bindparam("log_id"))
+
+
+def _log_row(conn: Connection, item: InboxItem, sha: str, started: datetime, status: str, error: str | None,
+             stored_as: Path) -> int | None:
+    """Insert or update the file's ingest-log row; None (and nothing written) if its content is ingested already."""
+    known = conn.execute(_LOG_BY_SHA, {"sha": sha}).first()
+    if known is not None and known.status == INGESTED:
+        return None
+    values = dict(file_name=item.path.name, size_bytes=item.path.stat().st_size, kind=item.kind, status=status,
+                  error=error, stored_as=str(stored_as), started_at=started, finished_at=datetime.now())
+    if known is None:
+        return conn.scalar(_LOG_INSERT, {"sha256": sha, **values})
+    conn.execute(_LOG_UPDATE, {"log_id": known.id, **values})
+    return known.id
+
+
+def _lock(conn: Connection, sha: str) -> None:
+    """Serialise the transactions of one content across ingesters (PostgreSQL; SQLite has one writer)."""
+    if conn.dialect.name == "postgresql":
+        conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": int(sha[:15], 16)})
+
+
+def _already_ingested(sessions, shas: list[str]) -> set[str]:
+    found: set[str] = set()
+    with sessions() as session:
+        for start in range(0, len(shas), 500):          # keeps the IN list within every database's limit
+            found.update(session.scalars(select(models.IngestLog.sha256).where(
+                models.IngestLog.sha256.in_(shas[start:start + 500]), models.IngestLog.status == INGESTED)))
+    return found
+
+
+def _executor(workers: int | None, n_jobs: int):
+    workers = (os.cpu_count() or 1) if workers is None else workers
+    if workers <= 1 or n_jobs < _POOL_FROM:
+        return _InProcess()
+    return process_pool(workers, preload=["rackqc.pipeline.ingest.run"])    # the readers imported once
+
+
+class _InProcess:
+    """The executor interface, run in this process."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        return False
+
+    @staticmethod
+    def map(fn, jobs, chunksize=1):
+        return map(fn, jobs)
+
+
+def _report(summary: IngestSummary, item: InboxItem, outcome: str, error: str | None, on_file) -> None:
+    summary.counts[outcome] += 1
+    if error:
+        summary.errors.append((str(item.path), error))
+    if on_file:
+        on_file(item.path, outcome)
+
+
+def remove_uncommitted_samples(inbox: Path, sessions, series_root: Path) -> list[Path]:
+    """Remove the Parquet samples of inbox files whose rows never committed; returns what it removed.
+
+    A bench run's samples are ``<test>_<sha256[:12]>.parquet`` (rackqc.db.series.run_key), so the
+    files still in the inbox say which samples were this run's; those a committed bench run
+    names stay. Reading the store works on a full disk and on a read-only database.
+    """
+    prefixes = {sha256_of(p)[:12] for p in Path(inbox).rglob("*") if p.is_file()}
+    with sessions() as session:
+        committed = set(session.scalars(select(models.BenchRun.series_path)))
+    removed = []
+    for path in Path(series_root).glob("gear_set=*/*.parquet"):
+        relative = str(path.relative_to(series_root))
+        if path.stem.rsplit("_", 1)[-1] in prefixes and relative not in committed:
+            path.unlink(missing_ok=True)
+            removed.append(path)
+    return removed

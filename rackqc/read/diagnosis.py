@@ -1,0 +1,171 @@
+"""The diagnose and models pages' computations, from a gear set to plottable data.
+
+Thin on purpose: every number comes from :mod:`rackqc.pipeline.diagnose` (residuals,
+fits, out-of-sample error, spectra, population summaries); this module only
+feeds it a gear set from the store and shapes what comes back for the figures.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+import pandas as pd
+
+from rackqc.pipeline.diagnose import (
+    RunData,
+    diagnose,
+    diagnose_population,
+    order_spectrum,
+    out_of_sample_error,
+    synchronous_average,
+)
+from rackqc.pipeline.diagnose.diagnosis import prepare
+from rackqc.pipeline.diagnose.fit import fit_model, model_residuals
+from rackqc.pipeline.diagnose.rundata import SHORT_NAMES
+from rackqc.read.gearset import ANALYTICAL, WITH_EFFECTS, GearSetView, align
+
+#: The run diagnosis reads: the rack drive has both strokes and every pinion angle.
+TEST = "rack_drive"
+
+
+def run_data(view: GearSetView, test: str = TEST) -> RunData:
+    run = view.runs[test]
+    # A report without batch reads None, or NaN when loaded beside reports with one (pandas' str dtype).
+    batch = view.report.get("batch")
+    meta = {"station": run.station, "operator": run.operator, "day": run.started_at.date().isoformat(),
+            "batch": str(batch) if batch and pd.notna(batch) else "(none)", "rack_serial": view.info["rack_serial"]}
+    return RunData(view.info["serial"], test, run.kinematics, run.measured(), meta)
+
+
+def diagnosis_report(view: GearSetView, test: str = TEST) -> dict:
+    """The diagnosis of the run against every registered effect, as :meth:`Diagnosis.to_dict`."""
+    run = view.runs[test]
+    return diagnose(run_data(view, test), view.product, view.rack, run.predictions[ANALYTICAL]).to_dict()
+
+
+@dataclass(frozen=True, eq=False)
+class Switched:
+    """The run's residuals and out-of-sample error with no effect and with ``effects`` switched on.
+
+    residual_before/after: per channel (canonical name), at ``rows`` of the run, after the fitted
+    offsets (and the fitted effects, for after). oos_*: per channel (short name), channel units.
+    """
+
+    effects: tuple[str, ...]
+    rows: dict[str, np.ndarray]
+    residual_before: dict[str, np.ndarray]
+    residual_after: dict[str, np.ndarray]
+    oos_before: dict[str, float]
+    oos_after: dict[str, float]
+    params: dict[str, dict[str, float]]
+    contributions: dict[str, np.ndarray]
+
+
+def switch(view: GearSetView, effects: Sequence[str], test: str = TEST) -> Switched:
+    """Fit ``effects`` to the run and score them out of sample against the baseline."""
+    run, rd = view.runs[test], run_data(view, test)
+    baseline = run.predictions[ANALYTICAL]
+    problem = prepare(rd, view.product, view.rack, baseline, list(effects))
+    names = list(problem.terms)
+    before, after = fit_model(problem, []), fit_model(problem, names)
+    contributions: dict[str, np.ndarray] = {}
+    for name in names:
+        for channel, part in problem.terms[name].contribution(after.values[name]).items():
+            contributions[channel] = contributions.get(channel, 0.0) + np.asarray(part, float)
+    oos_before = out_of_sample_error(rd, view.product, view.rack, baseline, [])
+    oos_after = out_of_sample_error(rd, view.product, view.rack, baseline, names) if names else oos_before
+    return Switched(tuple(names), {c: ch.rows for c, ch in problem.channels.items()},
+                    model_residuals(problem, before), model_residuals(problem, after), oos_before, oos_after,
+                    {n: after.fits[n].params for n in names}, contributions)
+
+
+def with_effects(view: GearSetView, switched: Switched, test: str = TEST) -> dict[str, np.ndarray]:
+    """The analytical prediction plus the fitted effects, zeros aligned as every prediction shown."""
+    run = view.runs[test]
+    predicted = {c: np.asarray(v, float) + switched.contributions.get(c, 0.0)
+                 for c, v in run.predictions[ANALYTICAL].items()}
+    return align(run.measured(), predicted)
+
+
+def add_effects_prediction(view: GearSetView, effects: Sequence[str], test: str = TEST) -> Switched:
+    """Fit ``effects`` and add the result to the run's predictions as :data:`WITH_EFFECTS`."""
+    switched = switch(view, effects, test)
+    view.runs[test].predictions[WITH_EFFECTS] = with_effects(view, switched, test)
+    return switched
+
+
+def angle_domain(view: GearSetView, switched: Switched, channel: str, test: str = TEST) -> dict:
+    """Residual against pinion angle, its synchronous averages and order spectra, before and after."""
+    kin = view.runs[test].kinematics
+    rows = switched.rows[channel]
+    angle, direction = kin.pinion_angle_deg[rows], kin.direction[rows]
+    out = {"angle": angle, "before": switched.residual_before[channel],
+           "after": switched.residual_after[channel] if switched.effects else None, "averages": {}, "spectra": {}}
+    for name in ("before", "after"):
+        values = out[name]
+        if values is None:
+            continue
+        centres, means, _ = synchronous_average(values, angle)
+        out["averages"][name] = (centres, means)
+        spectrum = order_spectrum(values, angle, direction, 360.0)
+        out["spectra"][name] = (spectrum.frequency, spectrum.amplitude)
+    return out
+
+
+def candidates_table(report: dict) -> pd.DataFrame:
+    """The ranked candidates of a diagnosis: effect, verdict, explained fraction, ΔBIC, parameters."""
+    rows = []
+    for c in report["candidates"]:
+        units = c.get("units", {})
+        params = ", ".join(f"{k} = {v:.3g} {units.get(k, '')}".strip() for k, v in c["params"].items()
+                           if v is not None)
+        rows.append({"effect": c["effect"], "channels": c["channel"],
+                     "missing": "yes" if c["effect"] in report["missing"] else "no",
+                     "explained_pct": round(100 * (c["explained_fraction"] or 0.0), 1),
+                     "delta_bic": None if c["criterion"] is None else round(c["criterion"], 1),
+                     "plausible": "yes" if c["plausible"] else "no: " + "; ".join(c["problems"]),
+                     "parameters": params})
+    table = pd.DataFrame(rows, columns=["effect", "channels", "missing", "explained_pct", "delta_bic", "plausible",
+                                        "parameters"])
+    return table.sort_values(["missing", "explained_pct"], ascending=[False, False], ignore_index=True)
+
+
+def population(reports: Sequence[dict], by: str) -> list[dict]:
+    """Per group (station, day, batch), how often each effect is missing (:func:`diagnose_population`)."""
+    return list(diagnose_population(reports, by=by).groups)
+
+
+def effect_order(reports: Sequence[dict]) -> list[str]:
+    """Effects concluded missing anywhere in the population, most often first."""
+    counts: dict[str, int] = {}
+    for r in reports:
+        for name in r["missing"]:
+            counts[name] = counts.get(name, 0) + 1
+    return sorted(counts, key=lambda n: (-counts[n], n))
+
+
+def ladder(views: Sequence[GearSetView], order: Sequence[str],
+           progress: Callable[[int, int], None] | None = None, test: str = TEST) -> pd.DataFrame:
+    """Out-of-sample error of every gear set for the baseline and as each effect of ``order`` is added.
+
+    One row per (step, model, gear_set, channel, error); step k has the first k effects.
+    """
+    steps = [list(order[:k]) for k in range(len(order) + 1)]
+    rows, done = [], 0
+    for view in views:
+        if test not in view.runs:
+            continue
+        rd, baseline = run_data(view, test), view.runs[test].predictions[ANALYTICAL]
+        for k, effects in enumerate(steps):
+            model = ANALYTICAL + "".join(f" + {e}" for e in effects)
+            for channel, error in out_of_sample_error(rd, view.product, view.rack, baseline, effects).items():
+                rows.append((k, model, view.info["serial"], channel, error))
+        done += 1
+        if progress:
+            progress(done, len(views))
+    return pd.DataFrame(rows, columns=["step", "model", "gear_set", "channel", "error"])
+
+
+SHORT = SHORT_NAMES

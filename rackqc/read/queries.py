@@ -1,0 +1,429 @@
+"""Every SQL statement the dashboard runs: SQLAlchemy Core selects, user input only as bound parameters.
+
+Each function takes a Connection and returns plain data (pandas frames, dicts),
+so pages never build SQL and tests run the same statements on SQLite and
+PostgreSQL. Whatever could grow with the plant (the gear-set table, trends,
+capability) is aggregated or paged in SQL: the dashboard never pulls a whole
+population into Python.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from datetime import date, datetime, timedelta
+from typing import Sequence
+
+import pandas as pd
+from sqlalchemy import Connection, case, func, inspect, select
+from sqlalchemy.orm import aliased
+from sqlalchemy.sql import Select
+
+from rackqc.db import models as m
+
+#: What a gear-set serial may contain (the series store's own rule for folder names).
+SERIAL_PATTERN = re.compile(r"[A-Za-z0-9_.\-]{1,64}")
+#: Rows one page of the gear-set table may ask for: the grid's block size, with room to spare.
+MAX_PAGE_ROWS = 500
+UNUSABLE_ATTRIBUTES = (129, 255, 256)
+
+
+def is_serial_text(text: str) -> bool:
+    """True when ``text`` could be (part of) a serial; the search itself binds whatever it gets."""
+    return bool(SERIAL_PATTERN.fullmatch(text or ""))
+
+
+# --- the population -----------------------------------------------------------------------
+
+def _latest_run_id(test: str):
+    """Per gear set, the id of its latest run of ``test`` (a retest replaces the first attempt).
+
+    Correlated, so each gear set costs one lookup in ix_bench_runs_gear_set_test: a grouped
+    subquery joined to 100,000 gear sets made SQLite rescan it per row.
+    """
+    return (select(func.max(m.BenchRun.id)).where(m.BenchRun.gear_set_serial == m.GearSet.serial,
+                                                  m.BenchRun.test == test)
+            .correlate(m.GearSet).scalar_subquery())
+
+
+@dataclass(frozen=True)
+class Population:
+    """The joined gear-set view every population query starts from: each gear set with its latest
+    rack-drive and pinion-drive runs and its rack's batch."""
+
+    rack: object
+    pinion: object
+    batch: object
+
+    @classmethod
+    def build(cls) -> "Population":
+        batch = (select(func.max(m.CmmReport.batch)).where(m.CmmReport.rack_serial == m.GearSet.rack_serial)
+                 .correlate(m.GearSet).scalar_subquery())
+        return cls(aliased(m.BenchRun, name="rd"), aliased(m.BenchRun, name="pd"), batch)
+
+    def columns(self) -> dict:
+        """Grid column id -> SQL expression (the only columns a user may sort by)."""
+        rd, pd_ = self.rack, self.pinion
+        return {
+            "serial": m.GearSet.serial, "rack_serial": m.GearSet.rack_serial,
+            "pinion_serial": m.GearSet.pinion_serial, "product": m.GearSet.product_id,
+            "batch": self.batch, "station": rd.station, "tested_at": rd.started_at,
+            "yoke_pp_um": rd.yoke_pp_um, "roll_pp_deg": rd.roll_pp_deg,
+            "rack_force_max_N": rd.rack_force_max_N, "pinion_torque_max_Nm": pd_.pinion_torque_max_Nm,
+        }
+
+    def select_from(self, *columns, pinion: bool = True) -> Select:
+        """``columns`` over every gear set; ``pinion=False`` leaves out the pinion-drive lookup when
+        nothing reads it (one index lookup per gear set less)."""
+        stmt = (select(*columns).select_from(m.GearSet)
+                .outerjoin(self.rack, self.rack.id == _latest_run_id("rack_drive")))
+        return stmt.outerjoin(self.pinion, self.pinion.id == _latest_run_id("pinion_drive")) if pinion else stmt
+
+
+@dataclass(frozen=True)
+class Filters:
+    """What a user may narrow a population to; every field goes into SQL as a bound parameter."""
+
+    serial_contains: str = ""
+    day_from: date | None = None
+    day_to: date | None = None
+    batch: str | None = None
+    station: str | None = None
+
+    @property
+    def serial_only(self) -> bool:
+        return not (self.day_from or self.day_to or self.batch or self.station)
+
+    def where(self, pop: Population) -> list:
+        out = []
+        if self.serial_contains:
+            # autoescape: a '%' or '_' typed by the user is a literal character, not a wildcard.
+            out.append(m.GearSet.serial.icontains(self.serial_contains, autoescape=True))
+        if self.day_from or self.day_to:
+            lo = _midnight(self.day_from) if self.day_from else None
+            hi = _midnight(self.day_to) + timedelta(days=1) if self.day_to else None
+            runs = m.BenchRun.started_at
+            # The index on bench_runs.started_at narrows 100,000 gear sets to a few nights' before
+            # the latest-run lookups; the latest run itself must still fall into the days.
+            in_days = [c for c in (runs >= lo if lo else None, runs < hi if hi else None) if c is not None]
+            out.append(m.GearSet.serial.in_(select(m.BenchRun.gear_set_serial).where(*in_days)))
+            out += [pop.rack.started_at >= lo] if lo else []
+            out += [pop.rack.started_at < hi] if hi else []
+        if self.batch:
+            out.append(pop.batch == self.batch)
+        if self.station:
+            out.append(pop.rack.station == self.station)
+        return out
+
+
+def _midnight(day: date) -> datetime:
+    return datetime(day.year, day.month, day.day)
+
+
+def gear_set_page(conn: Connection, filters: Filters, start: int, end: int,
+                  sort: Sequence[tuple[str, str]] = ()) -> tuple[pd.DataFrame, int]:
+    """Rows ``start``..``end`` of the gear-set table and the number of matching gear sets.
+
+    sort: (column id, "asc" | "desc") pairs; ids outside :meth:`Population.columns` are ignored,
+    so a request can never name a column of its own.
+    """
+    pop = Population.build()
+    cols = pop.columns()
+    where = filters.where(pop)
+    start = max(int(start), 0)
+    size = min(max(int(end) - start, 0), MAX_PAGE_ROWS)
+    order = [cols[c].desc() if d == "desc" else cols[c].asc() for c, d in sort if c in cols]
+    stmt = (pop.select_from(*(col.label(name) for name, col in cols.items())).where(*where)
+            .order_by(*order, m.GearSet.serial).offset(start).limit(size))
+    rows = pd.DataFrame(conn.execute(stmt).mappings().all(), columns=list(cols))
+    # Counting by serial alone needs no run lookups: the common case of the table stays cheap.
+    counted = (select(func.count()).select_from(m.GearSet) if filters.serial_only
+               else pop.select_from(func.count(), pinion=False))
+    total = conn.execute(counted.where(*where)).scalar_one()
+    return rows, int(total)
+
+
+def counts(conn: Connection) -> dict:
+    """Gear sets, bench runs and racks in the store."""
+    def n(model) -> int:
+        return int(conn.execute(select(func.count()).select_from(model)).scalar_one())
+
+    return {"gear_sets": n(m.GearSet), "bench_runs": n(m.BenchRun), "racks": n(m.Rack)}
+
+
+def test_days(conn: Connection, limit: int = 120) -> list[date]:
+    """Days with bench runs, latest first.
+
+    A loose index scan: from the latest run, each step asks ix_bench_runs_started_at for the
+    latest run before that run's day, one lookup per day listed. Grouping every run by its
+    date read all 200,000 runs of 100,000 gear sets on each visit of the overview.
+    """
+    runs = m.BenchRun.started_at
+    days = select(func.max(runs).label("at")).cte("days", recursive=True)
+    before = select(func.max(runs)).where(runs < func.date(days.c.at)).scalar_subquery()
+    days = days.union_all(select(before).where(days.c.at.is_not(None)))
+    rows = conn.execute(select(func.date(days.c.at)).where(days.c.at.is_not(None)).limit(limit)).scalars().all()
+    return [_as_date(d) for d in rows]
+
+
+def distinct_values(conn: Connection, what: str) -> list[str]:
+    """The batches or stations seen, for filter drop-downs."""
+    column = {"batch": m.CmmReport.batch, "station": m.BenchRun.station}[what]
+    return [v for v in conn.execute(select(column).where(column.is_not(None)).distinct().order_by(column))
+            .scalars()]
+
+
+#: Groups a trend shows at most: the latest days or batches (older ones are the statistics page's).
+TREND_GROUPS = 60
+
+
+def trend(conn: Connection, by: str, limits: dict[str, tuple[float, float]], filters: Filters = Filters(),
+          groups: int = TREND_GROUPS) -> pd.DataFrame:
+    """Per day, station or batch: gear sets tested, mean and max yoke and roll peak-to-peak,
+    and how many exceed the drawing's limit (per product: limits is product id -> (yoke µm, roll deg)).
+    Days and batches: the latest ``groups`` of them.
+
+    The stored peak-to-peak is over the whole run, the flags' is per stroke (rackqc.pipeline.quality.flags):
+    this is the trend of a summary, the verdict per gear set is on its own page.
+    """
+    pop = Population.build()
+    rd = pop.rack
+    group = {"day": func.date(rd.started_at), "station": rd.station, "batch": pop.batch}[by]
+    where = filters.where(pop)
+    if by == "day":
+        days = test_days(conn, groups)
+        where += Filters(day_from=min(days)).where(pop) if days else []
+    elif by == "batch":
+        latest = (select(m.CmmReport.batch).where(m.CmmReport.batch.is_not(None)).group_by(m.CmmReport.batch)
+                  .order_by(func.max(m.CmmReport.measured_at).desc()).limit(groups))
+        # Racks without a batch (CALYPSO reports carry none) stay in, as one "(none)" group.
+        where.append(pop.batch.in_(latest) | pop.batch.is_(None))
+    frames = []
+    for product, (yoke_max, roll_max) in limits.items():
+        stmt = (pop.select_from(group.label("group"), func.count().label("n"),
+                                func.avg(rd.yoke_pp_um).label("yoke_pp_mean_um"),
+                                func.max(rd.yoke_pp_um).label("yoke_pp_max_um"),
+                                func.avg(rd.roll_pp_deg).label("roll_pp_mean_deg"),
+                                func.sum(case((rd.yoke_pp_um > yoke_max, 1), else_=0)).label("yoke_over"),
+                                func.sum(case((rd.roll_pp_deg > roll_max, 1), else_=0)).label("roll_over"),
+                                pinion=False)
+                .where(rd.id.is_not(None), m.GearSet.product_id == product, *where)
+                .group_by(group).order_by(group))
+        frame = pd.DataFrame(conn.execute(stmt).mappings().all())
+        if not frame.empty:
+            frames.append(frame.assign(product=product))
+    columns = ["group", "n", "yoke_pp_mean_um", "yoke_pp_max_um", "roll_pp_mean_deg", "yoke_over", "roll_over",
+               "product"]
+    out = pd.concat(frames, ignore_index=True) if frames else pd.DataFrame(columns=columns)
+    if by == "day":
+        out["group"] = [str(_as_date(g)) for g in out["group"]]
+    return out
+
+
+# --- one gear set -------------------------------------------------------------------------
+
+def gear_set(conn: Connection, serial: str) -> dict | None:
+    """Serials and product of one gear set, or None when the store has no such gear set."""
+    g = m.GearSet
+    row = conn.execute(select(g.serial, g.rack_serial, g.pinion_serial, g.product_id)
+                       .where(g.serial == serial)).mappings().first()
+    return dict(row) if row is not None else None
+
+
+RUN_COLUMNS = ("id", "gear_set_serial", "test", "station", "operator", "started_at", "sample_rate_hz",
+               "n_samples", "duration_s", "series_path", "source_file")
+
+
+def bench_runs(conn: Connection, serials: Sequence[str]) -> pd.DataFrame:
+    """Every run of the given gear sets, oldest first."""
+    cols = [getattr(m.BenchRun, c) for c in RUN_COLUMNS]
+    stmt = select(*cols).where(m.BenchRun.gear_set_serial.in_(list(serials))).order_by(m.BenchRun.started_at)
+    return pd.DataFrame(conn.execute(stmt).mappings().all(), columns=list(RUN_COLUMNS))
+
+
+def latest_runs(conn: Connection, serials: Sequence[str]) -> pd.DataFrame:
+    """The latest run of each test of the given gear sets, with their rack serial and product."""
+    latest = (select(func.max(m.BenchRun.id).label("id"))
+              .where(m.BenchRun.gear_set_serial.in_(list(serials)))
+              .group_by(m.BenchRun.gear_set_serial, m.BenchRun.test).subquery())
+    cols = [getattr(m.BenchRun, c) for c in RUN_COLUMNS]
+    stmt = (select(*cols, m.GearSet.rack_serial, m.GearSet.product_id)
+            .join(latest, m.BenchRun.id == latest.c.id)
+            .join(m.GearSet, m.GearSet.serial == m.BenchRun.gear_set_serial)
+            .order_by(m.BenchRun.gear_set_serial, m.BenchRun.test))
+    return pd.DataFrame(conn.execute(stmt).mappings().all(), columns=[*RUN_COLUMNS, "rack_serial", "product_id"])
+
+
+REPORT_COLUMNS = ("id", "rack_serial", "product_id", "measured_at", "batch", "operator", "machine", "source_file")
+
+
+def cmm_reports(conn: Connection, rack_serials: Sequence[str]) -> pd.DataFrame:
+    """Every CMM report of the given racks, oldest first."""
+    cols = [getattr(m.CmmReport, c) for c in REPORT_COLUMNS]
+    stmt = (select(*cols).where(m.CmmReport.rack_serial.in_(list(rack_serials)))
+            .order_by(m.CmmReport.rack_serial, m.CmmReport.measured_at))
+    return pd.DataFrame(conn.execute(stmt).mappings().all(), columns=list(REPORT_COLUMNS))
+
+
+VALUE_COLUMNS = ("report_id", "key", "kind", "space", "value", "nominal", "lower_limit", "upper_limit", "unit",
+                 "attribute")
+
+
+def cmm_values(conn: Connection, report_ids: Sequence[int]) -> pd.DataFrame:
+    """The characteristics of the given CMM reports (the long table of ``records.CMM_COLUMNS``, in part)."""
+    cols = [getattr(m.CmmValue, c) for c in VALUE_COLUMNS]
+    stmt = (select(*cols).where(m.CmmValue.report_id.in_([int(i) for i in report_ids]))
+            .order_by(m.CmmValue.report_id, m.CmmValue.space, m.CmmValue.kind))
+    return pd.DataFrame(conn.execute(stmt).mappings().all(), columns=list(VALUE_COLUMNS))
+
+
+def products(conn: Connection) -> dict[str, dict]:
+    """Product id -> its validated design (as the product file gave it)."""
+    return {pid: design for pid, design in conn.execute(select(m.Product.id, m.Product.design))}
+
+
+# --- model versions (stored by the compute stage) ---------------------------------------------
+
+def model_version_errors(conn: Connection) -> pd.DataFrame:
+    """Per model version: runs predicted, and the mean and worst model error per channel
+    (RMS of measured − predicted after one offset per run, as the compute stage stores it)."""
+    mv, p = m.ModelVersion, m.Prediction
+    channels = {"yoke": p.yoke_rms_um, "roll": p.roll_rms_deg, "force": p.force_rms_N, "torque": p.torque_rms_Nm}
+    stmt = (select(mv.name.label("version"), mv.model, mv.created_at, func.count(p.id).label("runs"),
+                   *(func.avg(col).label(f"{c}_mean") for c, col in channels.items()),
+                   *(func.max(col).label(f"{c}_max") for c, col in channels.items()))
+            .join(p, (p.model_version_id == mv.id) & (p.status == "ok"))
+            .group_by(mv.id, mv.name, mv.model, mv.created_at).order_by(mv.created_at, mv.id))
+    return pd.DataFrame(conn.execute(stmt).mappings().all())
+
+
+def stored_predictions(conn: Connection, run_ids: Sequence[int]) -> pd.DataFrame:
+    """The compute stage's predictions of the given bench runs: one row per run and model version."""
+    p, mv = m.Prediction, m.ModelVersion
+    stmt = (select(p.bench_run_id, mv.name.label("version"), p.status, p.error, p.series_path, p.cmm_report_id)
+            .join(mv, mv.id == p.model_version_id).where(p.bench_run_id.in_([int(i) for i in run_ids]))
+            .order_by(p.bench_run_id, mv.id))
+    return pd.DataFrame(conn.execute(stmt).mappings().all(),
+                        columns=["bench_run_id", "version", "status", "error", "series_path", "cmm_report_id"])
+
+
+# --- statistics ---------------------------------------------------------------------------
+
+def _filtered_racks(pop: Population, filters: Filters):
+    return pop.select_from(m.GearSet.rack_serial, pinion=False).where(*filters.where(pop))
+
+
+def capability(conn: Connection, filters: Filters = Filters()) -> pd.DataFrame:
+    """Per CMM characteristic kind, over every usable value of the filtered racks' reports:
+    n, mean and standard deviation of (value − nominal), and the tolerance (limit − nominal).
+
+    Moments are summed in SQL (no standard deviation function is common to SQLite and PostgreSQL).
+    """
+    pop = Population.build()
+    v = m.CmmValue
+    dev = v.value - v.nominal
+    stmt = (select(v.kind, func.min(v.unit).label("unit"), func.count().label("n"),
+                   func.avg(dev).label("mean"), func.avg(dev * dev).label("mean_square"),
+                   func.min(v.lower_limit - v.nominal).label("lower"),
+                   func.max(v.upper_limit - v.nominal).label("upper"))
+            .join(m.CmmReport, m.CmmReport.id == v.report_id)
+            .where(v.value.is_not(None), v.nominal.is_not(None), v.upper_limit.is_not(None),
+                   v.lower_limit.is_not(None), v.attribute.not_in(UNUSABLE_ATTRIBUTES),
+                   m.CmmReport.rack_serial.in_(_filtered_racks(pop, filters)))
+            .group_by(v.kind).order_by(v.kind))
+    return pd.DataFrame(conn.execute(stmt).mappings().all(),
+                        columns=["kind", "unit", "n", "mean", "mean_square", "lower", "upper"])
+
+
+def latest_reports(conn: Connection, filters: Filters, limit: int) -> tuple[pd.DataFrame, int]:
+    """The latest CMM report of each filtered rack (at most ``limit`` racks) and how many racks match."""
+    pop = Population.build()
+    racks = _filtered_racks(pop, filters)
+    latest = (select(func.max(m.CmmReport.id).label("id")).where(m.CmmReport.rack_serial.in_(racks))
+              .group_by(m.CmmReport.rack_serial).subquery())
+    total = int(conn.execute(select(func.count()).select_from(latest)).scalar_one())
+    cols = [getattr(m.CmmReport, c) for c in REPORT_COLUMNS]
+    stmt = (select(*cols).join(latest, m.CmmReport.id == latest.c.id)
+            .order_by(m.CmmReport.measured_at.desc()).limit(limit))
+    return pd.DataFrame(conn.execute(stmt).mappings().all(), columns=list(REPORT_COLUMNS)), total
+
+
+def latest_gear_sets(conn: Connection, filters: Filters, limit: int) -> tuple[list[str], int]:
+    """Serials of the latest tested gear sets matching ``filters`` (at most ``limit``) and how many match."""
+    pop = Population.build()
+    where = [pop.rack.id.is_not(None), *filters.where(pop)]
+    stmt = (pop.select_from(m.GearSet.serial, pinion=False).where(*where)
+            .order_by(pop.rack.started_at.desc()).limit(limit))
+    total = int(conn.execute(pop.select_from(func.count(), pinion=False).where(*where)).scalar_one())
+    return list(conn.execute(stmt).scalars()), total
+
+
+# --- stored quality (the quality stage's tables, rackqc.pipeline.quality.run) ----------------------
+
+#: The functional checks in the order the pages show them.
+CHECKS = ("yoke_clearance", "rack_force", "pinion_torque", "rack_roll", "iso1328_grade")
+
+
+def has_quality(conn: Connection) -> bool:
+    """Whether the store has the quality stage's tables (a store last migrated before 0003 has not;
+    the dashboard is read-only and never migrates)."""
+    return inspect(conn).has_table(m.QualityFlag.__tablename__)
+
+
+def _judged(filters: Filters) -> list:
+    """Bench-tested gear sets of the selection, on gear_set_quality's own indexed day and station
+    (the day and station of the latest rack-drive run, as Population means them) and the batch of
+    the report they were judged from. The tables, not the views: a night is an index range here,
+    where a view would group every gear set of the store first."""
+    g, f = m.GearSetQuality, filters
+    out = [g.tested_on.is_not(None)]
+    out += [g.tested_on >= f.day_from] if f.day_from else []
+    out += [g.tested_on <= f.day_to] if f.day_to else []
+    out += [g.station == f.station] if f.station else []
+    out += [g.cmm_report_id.in_(select(m.CmmReport.id).where(m.CmmReport.batch == f.batch))] if f.batch else []
+    return out
+
+
+def quality_summary(conn: Connection, filters: Filters) -> pd.DataFrame:
+    """One row per bench-tested gear set of the selection: serial, the analytical model's stored yoke
+    error on its latest rack-drive run (µm) and each check's stored measured status."""
+    g, fl, p, mv = m.GearSetQuality, m.QualityFlag, m.Prediction, m.ModelVersion
+    error = (select(p.yoke_rms_um).join(mv, mv.id == p.model_version_id)
+             .where(p.bench_run_id == g.rack_drive_run_id, p.status == "ok", mv.name == "analytical")
+             .correlate(g).scalar_subquery())
+    if not has_quality(conn):
+        return pd.DataFrame(columns=["serial", "model_error_um", *CHECKS])
+    statuses = [func.max(case((fl.check_name == check, fl.status))).label(check) for check in CHECKS]
+    stmt = (select(g.gear_set_serial.label("serial"), error.label("model_error_um"), *statuses)
+            .join(fl, (fl.rack_serial == g.rack_serial) & (fl.source == "measured")).where(*_judged(filters))
+            .group_by(g.rack_serial, g.gear_set_serial, g.rack_drive_run_id).order_by(g.gear_set_serial))
+    return pd.DataFrame(conn.execute(stmt).all(), columns=["serial", "model_error_um", *CHECKS])
+
+
+def stored_classes(conn: Connection, filters: Filters) -> pd.Series:
+    """The stored ISO 1328-1 class of each selected gear set's rack (12: worse than 11, NaN: unknown)."""
+    g, rq = m.GearSetQuality, m.RackQuality
+    if not has_quality(conn):
+        return pd.Series(dtype=float)
+    stmt = (select(rq.overall_class).select_from(g).outerjoin(rq, rq.cmm_report_id == g.cmm_report_id)
+            .where(*_judged(filters)))
+    return pd.Series(conn.execute(stmt).scalars().all(), dtype=float)
+
+
+def stored_flag_counts(conn: Connection, filters: Filters, source: str = "measured") -> pd.DataFrame:
+    """Gear sets per check and status of the selection, counted in SQL."""
+    g, fl = m.GearSetQuality, m.QualityFlag
+    if not has_quality(conn):
+        return pd.DataFrame(columns=["check_name", "status", "n"])
+    stmt = (select(fl.check_name, fl.status, func.count().label("n")).join(g, g.rack_serial == fl.rack_serial)
+            .where(fl.source == source, *_judged(filters)).group_by(fl.check_name, fl.status))
+    return pd.DataFrame(conn.execute(stmt).all(), columns=["check_name", "status", "n"])
+
+
+def _as_date(value) -> date:
+    if isinstance(value, datetime):
+        return value.date()
+    if isinstance(value, date):
+        return value
+    return date.fromisoformat(str(value)[:10])
+
