@@ -25,7 +25,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from rackqc.domain.records import CHANNEL_UNITS
+from rackqc.domain.channels import CHANNEL_UNITS
 
 UNITS_KEY = b"rackqc.units"
 #: Folder of the compute stage's prediction files under the series root, one series store per model version.

@@ -75,10 +75,12 @@ CHANNELS: dict[str, Channel] = {c.name: c for c in (
             prediction="pinion_torque_Nm", rms_column="torque_rms_Nm", resolution=1e-4),
 )}
 
-#: The channels a model predicts, in the table's order.
-PREDICTED: tuple[str, ...] = tuple(n for n, c in CHANNELS.items() if c.prediction)
+#: The channels a model predicts, in the order every report and prediction file lists them.
+PREDICTED: tuple[str, ...] = ("yoke_position", "rack_roll", "rack_force", "pinion_torque")
 #: Channels whose zero is arbitrary per file (one fitted offset per file and channel).
-FREE_ZERO: tuple[str, ...] = tuple(n for n, c in CHANNELS.items() if c.free_zero and c.prediction)
+FREE_ZERO: tuple[str, ...] = tuple(n for n in PREDICTED if CHANNELS[n].free_zero)
+#: The bench tests, for checks such as ``test in BENCH_TESTS``.
+BENCH_TESTS: tuple[BenchTest, ...] = tuple(BenchTest)
 #: What each test records besides time (docs/formats.md, "Bench logs").
 RECORDED: dict[BenchTest, tuple[str, ...]] = {
     BenchTest.RACK_DRIVE: ("rack_position", "pinion_angle", "rack_roll", "yoke_position", "rack_force"),

@@ -8,6 +8,7 @@ tooth in mesh at θ = 0 of that file, tooth k at θ = (k − 1)·360°/z.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Mapping
 
 import numpy as np
 
@@ -27,6 +28,17 @@ class Kinematics:
     rack_position_mm: np.ndarray
     direction: np.ndarray
     pinion_angle_deg: np.ndarray
+
+    @classmethod
+    def of_samples(cls, samples: Mapping[str, np.ndarray]) -> "Kinematics":
+        """A bench run's own measured motion, from its columns in canonical units (a frame or a
+        dict of arrays: ``time``, ``rack_position``, ``direction`` and, where recorded,
+        ``pinion_angle``), so that predicted and measured samples pair one to one."""
+        column = lambda name: np.asarray(samples[name], dtype=float)  # noqa: E731
+        n = len(samples["time"])
+        angle = column("pinion_angle") if "pinion_angle" in samples else np.full(n, np.nan)
+        return cls(time_s=column("time"), rack_position_mm=column("rack_position"),
+                   direction=np.asarray(samples["direction"], dtype=int), pinion_angle_deg=angle)
 
     @classmethod
     def rack_drive(cls, product: Product, stroke_mm: float = 75.0, speed_mm_s: float = 5.0,

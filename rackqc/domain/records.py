@@ -49,20 +49,6 @@ KIND_UNITS = {
 #: Attribute codes whose value must not be used as a measurement (K0002).
 UNUSABLE_ATTRIBUTES = (129, 255, 256)
 
-#: Bench channels, canonical name -> canonical unit.
-CHANNEL_UNITS = {
-    "time": "s",
-    "rack_position": "mm",
-    "pinion_angle": "deg",
-    "rack_roll": "deg",
-    "yoke_position": "um",
-    "rack_force": "N",
-    "pinion_torque": "N*m",
-}
-
-BENCH_TESTS = ("rack_drive", "pinion_drive")
-
-
 @dataclass(frozen=True)
 class BenchMeta:
     """Header of one bench run (TDMS root properties or CSV ``# key: value`` lines)."""
@@ -71,7 +57,7 @@ class BenchMeta:
     rack_serial: str
     pinion_serial: str
     product: str
-    test: str                     # one of BENCH_TESTS
+    test: str                     # a BenchTest (rackqc.domain.channels)
     station: str
     operator: str
     start_time: datetime          # naive, plant local time
@@ -82,7 +68,7 @@ class BenchMeta:
 class BenchRun:
     """One bench test of one gear set.
 
-    ``columns`` has the canonical channel names of ``CHANNEL_UNITS`` that the
+    ``columns`` has the canonical channel names of ``channels.CHANNEL_UNITS`` that the
     test records (always ``time``), in canonical units, the pinion angle
     unwrapped, plus ``stroke`` (0, 1, ... in time order) and ``direction`` (+1
     while the rack position grows, -1 while it falls), as numpy arrays of one

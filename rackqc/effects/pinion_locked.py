@@ -14,7 +14,7 @@ from typing import ClassVar, Mapping
 
 import numpy as np
 
-from rackqc.domain.kinematics import shift_tooth_values, tooth_pattern, wrap_deg
+from rackqc.domain.kinematics import shift_tooth_values, tooth_pattern
 from rackqc.domain.product import Product
 from rackqc.effects.base import Effect, EffectContext, Parameter
 

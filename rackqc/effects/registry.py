@@ -40,9 +40,9 @@ from pathlib import Path
 from types import ModuleType
 from typing import Iterable, Sequence
 
+from rackqc.domain.channels import PREDICTED
 from rackqc.effects.base import Effect, Parameter
 from rackqc.effects.builtin import BUILTIN_EFFECTS
-from rackqc.physics.prediction import CHANNELS
 
 ENTRY_POINT_GROUP = "rackqc.effects"
 PLUGINS_ENV = "RACKQC_PLUGINS"
@@ -116,9 +116,9 @@ def contract_problems(cls: type) -> list[str]:
     if not isinstance(channels, tuple) or not channels:
         problems.append("has no channels (class attribute 'channels': a tuple of channel names)")
     else:
-        wrong = [c for c in channels if c not in CHANNELS]
+        wrong = [c for c in channels if c not in PREDICTED]
         if wrong:
-            problems.append(f"channels {wrong} are not canonical (use {sorted(CHANNELS)})")
+            problems.append(f"channels {wrong} are not canonical (use {sorted(PREDICTED)})")
     parameters = getattr(cls, "parameters", None)
     if not isinstance(parameters, tuple) or not all(isinstance(p, Parameter) for p in parameters):
         problems.append("parameters must be a tuple of rackqc.effects.base.Parameter")

@@ -12,13 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-#: Canonical channel name -> Prediction field (and so its unit).
-CHANNELS = {
-    "yoke_position": "yoke_position_um",
-    "rack_roll": "rack_roll_deg",
-    "rack_force": "rack_force_N",
-    "pinion_torque": "pinion_torque_Nm",
-}
+from rackqc.domain.channels import CHANNELS, PREDICTED
 
 
 @dataclass(frozen=True, eq=False)
@@ -61,4 +55,4 @@ class Prediction:
 
     def channels(self) -> dict[str, np.ndarray]:
         """Canonical channel name -> predicted array, in the store's units."""
-        return {name: getattr(self, field) for name, field in CHANNELS.items()}
+        return {name: getattr(self, CHANNELS[name].prediction) for name in PREDICTED}

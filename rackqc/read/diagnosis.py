@@ -13,6 +13,7 @@ from typing import Callable, Sequence
 import numpy as np
 import pandas as pd
 
+from rackqc.domain.channels import SHORT_NAMES, BenchTest
 from rackqc.pipeline.diagnose import (
     RunData,
     diagnose,
@@ -23,11 +24,10 @@ from rackqc.pipeline.diagnose import (
 )
 from rackqc.pipeline.diagnose.diagnosis import prepare
 from rackqc.pipeline.diagnose.fit import fit_model, model_residuals
-from rackqc.pipeline.diagnose.rundata import SHORT_NAMES
 from rackqc.read.gearset import ANALYTICAL, WITH_EFFECTS, GearSetView, align
 
 #: The run diagnosis reads: the rack drive has both strokes and every pinion angle.
-TEST = "rack_drive"
+TEST = BenchTest.RACK_DRIVE
 
 
 def run_data(view: GearSetView, test: str = TEST) -> RunData:

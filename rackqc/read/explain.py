@@ -22,9 +22,10 @@ from sqlalchemy import select
 
 from rackqc.config import Settings
 from rackqc.db import models as m
+from rackqc.domain.channels import CHANNELS, PREDICTED, BenchTest
 
 #: The run diagnosis reads (both strokes, every pinion angle).
-TEST = "rack_drive"
+TEST = BenchTest.RACK_DRIVE
 #: The keys of ``rackqc diagnose --json``, and of each of its entries (docs/diagnosis.md, "Command line").
 CHANNEL_KEYS = ("rms_residual", "noise_floor", "unit", "structured")
 CANDIDATE_KEYS = ("effect", "channel", "explained_fraction", "criterion", "params", "plausible")
@@ -33,7 +34,7 @@ UNEXPLAINED_KEYS = ("channel", "description", "fraction_of_residual")
 #: and imports (~2 s) against ~0.2 s of diagnosis a gear set.
 POOL_FROM = 40
 #: Per-run model error columns of ``predictions``: short channel name -> column.
-RMS_COLUMNS = {"yoke": "yoke_rms_um", "roll": "roll_rms_deg", "force": "force_rms_N", "torque": "torque_rms_Nm"}
+RMS_COLUMNS = {CHANNELS[name].short: CHANNELS[name].rms_column for name in PREDICTED}
 
 
 def open_read_only(data: Path | None, db: str | None):

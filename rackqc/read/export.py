@@ -22,13 +22,12 @@ from sqlalchemy.orm import Session
 
 from rackqc.db import models
 from rackqc.db.series import SeriesStore
-from rackqc.domain.records import CHANNEL_UNITS
-from rackqc.physics.prediction import CHANNELS
+from rackqc.domain.channels import CHANNEL_UNITS, PREDICTED
 from rackqc.pipeline.stages import open_store
 
 MEASURED = "measured"
 #: Exported channels, in the store's channel order.
-EXPORTED = [c for c in CHANNEL_UNITS if c in CHANNELS]
+EXPORTED = [c for c in CHANNEL_UNITS if c in PREDICTED]
 MOTION = {"time": "time [s]", "rack_position": "rack_position [mm]", "direction": "direction"}
 
 

@@ -19,12 +19,12 @@ import numpy as np
 import pandas as pd
 from sqlalchemy.orm import Session
 
-from rackqc.domain.channels import MEASURED, series_column
+from rackqc.domain.channels import FREE_ZERO, MEASURED, series_column
 from rackqc.domain.kinematics import Kinematics
 from rackqc.domain.product import Product
 from rackqc.physics.analytical import AnalyticalModel
 from rackqc.physics.geometry import RackGeometry
-from rackqc.pipeline.compute.inputs import kinematics, plan_runs
+from rackqc.pipeline.compute.inputs import plan_runs
 from rackqc.pipeline.quality.deviations import rack_deviations
 from rackqc.pipeline.quality.flags import CHECK_CHANNEL, Flag, functional_flags, gear_set_flags
 from rackqc.pipeline.quality.iso1328 import rack_grades
@@ -33,7 +33,6 @@ from rackqc.read.database import Store
 
 #: Channels whose zero is arbitrary in every bench file (formats.md): a prediction is
 #: shown shifted by one least-squares constant per file to meet the measurement.
-FREE_ZERO = ("yoke_position", "rack_roll")
 ANALYTICAL = "analytical"
 MULTIBODY = "multibody"
 WITH_EFFECTS = "analytical + effects"
@@ -150,7 +149,7 @@ def build_view(info: dict, product: Product, reports: pd.DataFrame, values: pd.D
     views = {}
     for row in latest.itertuples():
         data = read_run(row.series_path)
-        kin = kinematics(data)
+        kin = Kinematics.of_samples(data)
         view = RunView(int(row.id), row.test, row.station, row.operator, row.started_at, data, kin)
         mine = stored[(stored["bench_run_id"] == row.id) & (stored["status"] == "ok")] if stored is not None else ()
         for p in getattr(mine, "itertuples", lambda: ())():

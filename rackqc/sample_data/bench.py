@@ -19,11 +19,11 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from rackqc.domain.channels import RECORDED
 from rackqc.domain.kinematics import Kinematics
 from rackqc.domain.product import Product
 from rackqc.effects.base import Effect, EffectContext
 from rackqc.physics.geometry import RackGeometry
-from rackqc.sample_data.writers._bench import TEST_CHANNELS
 
 ROLL_RESOLUTION_DEG = 0.0002
 RATE_HZ = 100.0
@@ -63,7 +63,7 @@ def bench_channels(product: Product, test: str, kin_file: Kinematics, rack: Rack
     ``baseline`` is the model's prediction for the true rack (1-D arrays);
     ``effects`` pairs each hidden effect with its parameters in the file frame.
     """
-    recorded = TEST_CHANNELS[test]
+    recorded = RECORDED[test]
     signal = {ch: np.array(baseline[ch], dtype=float) for ch in NOISY if ch in recorded}
     ctx = EffectContext(kinematics=kin_file, product=product, rack=rack, baseline=baseline)
     for effect, params in effects:

@@ -14,7 +14,7 @@ import pytest
 
 from rackqc.db import series
 from rackqc.db.series import SeriesStore, run_key
-from rackqc.domain.records import CHANNEL_UNITS
+from rackqc.domain.channels import CHANNEL_UNITS
 
 SHA = "0123456789abcdef" * 4
 

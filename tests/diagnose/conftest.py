@@ -20,13 +20,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rackqc.domain.channels import SHORT_NAMES
 from rackqc.domain.product import Product, read_product
 from rackqc.effects.builtin import BUILTIN_EFFECTS
 from rackqc.physics.analytical import AnalyticalModel
 from rackqc.physics.geometry import RackGeometry
 from rackqc.physics.prediction import Prediction
 from rackqc.pipeline.diagnose import RunData, from_bench_run, out_of_sample_error
-from rackqc.pipeline.diagnose.rundata import SHORT_NAMES
 from rackqc.pipeline.ingest.bench_csv import read_bench_csv
 from rackqc.pipeline.ingest.bench_tdms import read_bench_tdms
 from rackqc.pipeline.ingest.calypso import read_calypso

@@ -25,10 +25,10 @@ from pathlib import Path
 import numpy as np
 from conftest import read_cases
 
+from rackqc.domain.channels import SHORT_NAMES
 from rackqc.effects.base import EffectContext
 from rackqc.effects.builtin import BUILTIN_EFFECTS, for_product
 from rackqc.pipeline.diagnose import diagnose, out_of_sample_error
-from rackqc.pipeline.diagnose.rundata import SHORT_NAMES
 from rackqc.sample_data.plant import generate_plant
 
 PER_TOOTH = {"pinion_pitch", "pinion_helix"}

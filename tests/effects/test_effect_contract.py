@@ -8,6 +8,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from rackqc.domain.channels import PREDICTED
 from rackqc.domain.kinematics import Kinematics
 from rackqc.domain.product import read_product
 from rackqc.effects.base import EffectContext
@@ -15,7 +16,6 @@ from rackqc.effects.builtin import for_product
 from rackqc.effects.registry import available_effects, contract_problems, registered_effects
 from rackqc.physics.analytical import AnalyticalModel
 from rackqc.physics.geometry import RackGeometry
-from rackqc.physics.prediction import CHANNELS
 from rackqc.pipeline.diagnose import RunData, diagnose
 
 ROOT = Path(__file__).parents[2]
@@ -40,7 +40,7 @@ def ctx(request, product):
 def check_contract(cls, ctx) -> None:
     assert contract_problems(cls) == []
     assert cls.name.isidentifier() and cls.physics.strip() and "\n" not in cls.physics
-    assert cls.channels and set(cls.channels) <= set(CHANNELS)
+    assert cls.channels and set(cls.channels) <= set(PREDICTED)
     effect = for_product(cls, ctx.product)
     assert effect.parameters and any(p.amplitude for p in effect.parameters)
     for p in effect.parameters:

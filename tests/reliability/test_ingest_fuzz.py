@@ -25,7 +25,7 @@ from rackqc.db.engine import make_engine, session_factory, upgrade
 from rackqc.db.series import SeriesStore
 from rackqc.pipeline.ingest.run import Destinations, ingest_inbox
 
-from corruptfiles import FORMATS, Variant, assert_clear, outcome, variants, write_variant
+from corruptfiles import FORMATS, Variant, outcome, variants, write_variant
 from plantfiles import DATA, store_content
 
 PRODUCT = DATA / "products" / "RP7-M20.toml"

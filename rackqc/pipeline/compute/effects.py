@@ -18,15 +18,15 @@ from typing import Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from rackqc.domain.channels import CHANNELS, PREDICTED
 from rackqc.domain.kinematics import Kinematics
 from rackqc.domain.product import Product
 from rackqc.physics.geometry import RackGeometry
-from rackqc.physics.prediction import CHANNELS, Prediction
+from rackqc.physics.prediction import Prediction
 from rackqc.pipeline.compute.versions import VersionSpec
 from rackqc.pipeline.diagnose import RunData, out_of_sample_error
 from rackqc.pipeline.diagnose.diagnosis import prepare
 from rackqc.pipeline.diagnose.fit import fit_model
-from rackqc.pipeline.diagnose.rundata import SHORT_NAMES
 
 PARAMS_SOURCE = ("fitted per bench run; the stored model error is out of sample "
                  "(rackqc.pipeline.diagnose.validation: 2-fold interleaved rack-pitch blocks, "
@@ -64,7 +64,7 @@ class WithEffects:
 def add_effects(samples: pd.DataFrame, kin: Kinematics, test: str, serial: str, product: Product,
                 rack: RackGeometry, baseline: Prediction, effects: Sequence[str]) -> WithEffects:
     """The run's baseline plus ``effects`` fitted to it, and the out-of-sample error of that."""
-    measured = {c: samples[c].to_numpy(float) for c in CHANNELS if c in samples}
+    measured = {c: samples[c].to_numpy(float) for c in PREDICTED if c in samples}
     run = RunData(serial, test, kin, measured)
     problem = prepare(run, product, rack, baseline, list(effects))
     names = list(problem.terms)
@@ -73,6 +73,6 @@ def add_effects(samples: pd.DataFrame, kin: Kinematics, test: str, serial: str, 
     for name in names:
         for channel, part in problem.terms[name].contribution(fit.values[name]).items():
             predicted[channel] = predicted[channel] + np.nan_to_num(np.asarray(part, float))
-    short = {s: c for c, s in SHORT_NAMES.items()}
+    short = {CHANNELS[c].short: c for c in PREDICTED}
     oos = out_of_sample_error(run, product, rack, baseline, names)
     return WithEffects(predicted, {short[s]: v for s, v in oos.items()})

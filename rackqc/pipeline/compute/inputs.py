@@ -18,13 +18,11 @@ from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 from sqlalchemy import select
 from sqlalchemy.orm import Session, aliased
 
 from rackqc.db import models
-from rackqc.domain.kinematics import Kinematics
 from rackqc.domain.product import Product
 from rackqc.physics.geometry import RackGeometry
 
@@ -96,11 +94,3 @@ def load_report(session: Session, report_id: int, product: Product) -> tuple[mod
     rows = session.execute(select(*(getattr(CV, c) for c in _CMM_COLUMNS)).where(CV.report_id == report_id))
     values = pd.DataFrame(rows.all(), columns=list(_CMM_COLUMNS))
     return head, RackGeometry.from_cmm(values, product)
-
-
-def kinematics(samples: pd.DataFrame) -> Kinematics:
-    """The run's own measured motion, so predicted and measured samples pair one to one."""
-    n = len(samples)
-    angle = samples["pinion_angle"].to_numpy(float) if "pinion_angle" in samples else np.full(n, np.nan)
-    return Kinematics(time_s=samples["time"].to_numpy(float), rack_position_mm=samples["rack_position"].to_numpy(float),
-                      direction=samples["direction"].to_numpy(int), pinion_angle_deg=angle)

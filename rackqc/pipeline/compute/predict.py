@@ -10,14 +10,14 @@ from dataclasses import fields
 import numpy as np
 import pandas as pd
 
+from rackqc.domain.channels import CHANNELS, PREDICTED
 from rackqc.domain.product import Product
 from rackqc.physics.geometry import RackGeometry
-from rackqc.physics.prediction import CHANNELS, Prediction
+from rackqc.physics.prediction import Prediction
 from rackqc.pipeline.ingest.bench_stats import run_stats, typed_columns
 
-#: Channel -> its model-error column of rackqc.db.models.Prediction.
-RMS_COLUMNS = {"yoke_position": "yoke_rms_um", "rack_roll": "roll_rms_deg", "rack_force": "force_rms_N",
-               "pinion_torque": "torque_rms_Nm"}
+#: Channel -> its model-error column of rackqc.db.models.Prediction (the channel table's rms_column).
+RMS_COLUMNS = {name: CHANNELS[name].rms_column for name in PREDICTED}
 #: Columns of a prediction file besides the predicted channels: the run's own motion and strokes.
 MOTION_COLUMNS = ("time", "rack_position")
 
@@ -29,7 +29,7 @@ class PredictionFailed(ValueError):
 def predicted_channels(samples: pd.DataFrame) -> list[str]:
     """The channels a run is predicted in: those its test records (rack drive: yoke, roll, force;
     pinion drive: torque), so that every predicted sample has its measured one."""
-    return [c for c in CHANNELS if c in samples]
+    return [c for c in PREDICTED if c in samples]
 
 
 def missing_spaces_in_stroke(rack: RackGeometry, product: Product, rack_position_mm: np.ndarray) -> list[int]:

@@ -21,9 +21,10 @@ from sqlalchemy.orm import Session, sessionmaker
 
 from rackqc.db.engine import read_only_engine, session_factory
 from rackqc.db.series import PREDICTIONS_DIR, SeriesStore
+from rackqc.domain.kinematics import Kinematics
 from rackqc.domain.product import Product
 from rackqc.physics.geometry import RackGeometry
-from rackqc.pipeline.compute.inputs import RunInput, kinematics, load_report
+from rackqc.pipeline.compute.inputs import RunInput, load_report
 from rackqc.pipeline.compute.models import Predictor, predictor
 from rackqc.pipeline.compute.predict import (
     RMS_COLUMNS,
@@ -114,7 +115,7 @@ def _compute_job(job: Job, loaded: _Loaded) -> dict:
     try:
         samples = loaded.run_samples(run)
         head, rack = loaded.report(run.cmm_report_id)
-        kin = kinematics(samples)
+        kin = Kinematics.of_samples(samples)
         _require_spaces(head, rack, loaded.product, kin.rack_position_mm)
         prediction = loaded.predictor(job.model)(rack, kin, run.test)
         if job.effects:

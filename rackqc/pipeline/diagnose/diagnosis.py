@@ -15,6 +15,7 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
+from rackqc.domain.channels import SHORT_NAMES
 from rackqc.domain.kinematics import Kinematics, mesh_phase
 from rackqc.domain.product import Product
 from rackqc.effects.base import EffectContext
@@ -25,7 +26,7 @@ from rackqc.pipeline.diagnose.fit import model_residuals
 from rackqc.pipeline.diagnose.floor import Floor, refine_floor
 from rackqc.pipeline.diagnose.problem import Problem, build_problem
 from rackqc.pipeline.diagnose.residuals import raw_residuals, remove_offset, rms
-from rackqc.pipeline.diagnose.rundata import SHORT_NAMES, UNITS, RunData
+from rackqc.pipeline.diagnose.rundata import UNITS, RunData
 from rackqc.pipeline.diagnose.selection import DELTA_BIC_THRESHOLD, Candidate, Selection, forward_select
 from rackqc.pipeline.diagnose.structure import Structure, describe_structure
 

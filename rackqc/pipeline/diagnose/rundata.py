@@ -12,14 +12,12 @@ from typing import Mapping
 
 import numpy as np
 
+from rackqc.domain.channels import CHANNEL_UNITS, PREDICTED
 from rackqc.domain.kinematics import Kinematics
-from rackqc.domain.records import CHANNEL_UNITS, BenchRun
-from rackqc.physics.prediction import CHANNELS
+from rackqc.domain.records import BenchRun
 
-#: Canonical channel name -> the short name of the diagnosis report.
-SHORT_NAMES = {"yoke_position": "yoke", "rack_roll": "roll", "rack_force": "force", "pinion_torque": "torque"}
-#: Canonical channel name -> unit (the store's canonical units).
-UNITS = {name: CHANNEL_UNITS[name] for name in CHANNELS}
+#: Canonical channel name -> unit (the store's canonical units), for the predicted channels.
+UNITS = {name: CHANNEL_UNITS[name] for name in PREDICTED}
 
 
 @dataclass(frozen=True, eq=False)
@@ -48,13 +46,9 @@ class RunData:
 
 def from_bench_run(run: BenchRun) -> RunData:
     """The diagnosis input of one :class:`BenchRun` (canonical units already)."""
-    data = run.data
-    column = lambda name: data[name].to_numpy(dtype=float)  # noqa: E731
-    n = len(data)
-    kin = Kinematics(time_s=column("time"), rack_position_mm=column("rack_position"),
-                     direction=data["direction"].to_numpy(dtype=int),
-                     pinion_angle_deg=column("pinion_angle") if "pinion_angle" in data else np.full(n, np.nan))
-    measured = {name: column(name) for name in CHANNELS if name in data}
+    data = run.columns
+    kin = Kinematics.of_samples(data)
+    measured = {name: np.asarray(data[name], dtype=float) for name in PREDICTED if name in data}
     m = run.meta
     meta = {"rack_serial": m.rack_serial, "pinion_serial": m.pinion_serial, "product": m.product,
             "station": m.station, "operator": m.operator, "start_time": m.start_time.isoformat(),

@@ -97,7 +97,7 @@ def _domains(r, unit, kin: Kinematics, product: Product, space_position_mm):
         numbers, peak = _standing_out(r, s, space_position_mm)
         listed = ", ".join(f"{j:02d}" for j in numbers)
         yield ("tooth_space", high,
-               f"tooth space by tooth space (beyond any smooth or pinion-locked shape), the same in both strokes"
+               "tooth space by tooth space (beyond any smooth or pinion-locked shape), the same in both strokes"
                + (f"; spaces {listed} stand out (up to {peak:.3g} {unit})" if numbers else ""),
                {"spaces": [int(j) for j in numbers]})
     if "pinion" in blocks:

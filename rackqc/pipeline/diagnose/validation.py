@@ -27,13 +27,14 @@ from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
+from rackqc.domain.channels import SHORT_NAMES
 from rackqc.domain.product import Product
 from rackqc.physics.geometry import RackGeometry
 from rackqc.physics.prediction import Prediction
 from rackqc.pipeline.diagnose.candidates import EffectSpec
 from rackqc.pipeline.diagnose.diagnosis import prepare
 from rackqc.pipeline.diagnose.fit import fit_model
-from rackqc.pipeline.diagnose.rundata import SHORT_NAMES, RunData
+from rackqc.pipeline.diagnose.rundata import RunData
 
 N_FOLDS = 2
 #: Width of a block, in rack pitches.

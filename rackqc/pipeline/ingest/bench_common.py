@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from rackqc.domain.channels import BENCH_TESTS, CHANNEL_UNITS
 from rackqc.domain.errors import ReadError
 from rackqc.domain.limits import first_implausible, implausible
-from rackqc.domain.records import BENCH_TESTS, CHANNEL_UNITS, BenchMeta, BenchRun
+from rackqc.domain.records import BenchMeta, BenchRun
 from rackqc.pipeline.ingest.strokes import channel_location, sample_location, split_strokes, unwrap_pinion_angle
 from rackqc.pipeline.ingest.units import to_canonical
 

@@ -15,8 +15,9 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pacsv
 
+from rackqc.domain.channels import CHANNEL_UNITS
 from rackqc.domain.errors import ReadError
-from rackqc.domain.records import CHANNEL_UNITS, BenchRun
+from rackqc.domain.records import BenchRun
 from rackqc.pipeline.ingest.bench_common import REQUIRED_KEYS, finish_run, parse_meta, require_channels
 
 #: Header keys of a CSV: the TDMS root properties plus the sample rate.

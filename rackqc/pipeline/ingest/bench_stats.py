@@ -6,9 +6,11 @@ from collections.abc import Mapping
 
 import numpy as np
 
+from rackqc.domain.channels import PREDICTED
+
 #: Channels summarised; rack force is summarised as a magnitude, since its sign
 #: only says which way the drive pushed (formats.md).
-SUMMARISED = ("rack_roll", "yoke_position", "rack_force", "pinion_torque")
+SUMMARISED = PREDICTED
 
 
 def run_stats(data: Mapping) -> dict:

@@ -14,8 +14,8 @@ from pathlib import Path
 import numpy as np
 import pint
 
+from rackqc.domain.channels import CHANNEL_UNITS
 from rackqc.domain.errors import ReadError
-from rackqc.domain.records import CHANNEL_UNITS
 
 #: The one registry of the package: pint registries are costly to build and
 #: units of different registries cannot be mixed.

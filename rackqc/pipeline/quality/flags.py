@@ -25,8 +25,8 @@ from typing import Literal, Mapping, Sequence
 
 import numpy as np
 
+from rackqc.domain.channels import CHANNEL_UNITS
 from rackqc.domain.product import Product
-from rackqc.domain.records import CHANNEL_UNITS
 from rackqc.pipeline.quality.iso1328 import WORSE_THAN_11
 from rackqc.pipeline.quality.settings import quality_settings
 

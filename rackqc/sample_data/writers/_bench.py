@@ -7,21 +7,12 @@ from typing import Mapping
 
 import numpy as np
 
+from rackqc.domain.channels import CHANNEL_UNITS, RECORDED
 from rackqc.domain.records import BenchMeta
 
 #: Header keys (TDMS root properties, CSV ``# key: value`` lines), in the plant's order.
 HEADER_KEYS = ("gear_set_serial", "rack_serial", "pinion_serial", "product", "test", "station",
                "operator", "start_time")
-
-#: Channels each test records, in the order the benches write them (time excluded).
-TEST_CHANNELS = {
-    "rack_drive": ("rack_position", "pinion_angle", "rack_roll", "yoke_position", "rack_force"),
-    "pinion_drive": ("pinion_angle", "pinion_torque", "rack_position"),
-}
-
-#: Canonical unit of each channel (the store's, ``rackqc.domain.records.CHANNEL_UNITS``).
-CANONICAL_UNITS = {"time": "s", "rack_position": "mm", "pinion_angle": "deg", "rack_roll": "deg",
-                   "yoke_position": "um", "rack_force": "N", "pinion_torque": "N*m"}
 
 # Size of each unit in the base of its quantity (µm, deg, N, N·m, s). Kept apart
 # from the readers' table on purpose: a round trip then checks both.
@@ -43,7 +34,7 @@ def header(meta: BenchMeta) -> dict[str, str]:
 
 def channel_order(test: str, data: Mapping[str, np.ndarray]) -> list[str]:
     """The channels of ``data`` in the bench's order for ``test``; unknown ones are an error."""
-    order = TEST_CHANNELS[test]
+    order = RECORDED[test]
     unknown = set(data) - set(order)
     if unknown:
         raise ValueError(f"channels {sorted(unknown)} are not recorded in a {test} test")
@@ -52,7 +43,7 @@ def channel_order(test: str, data: Mapping[str, np.ndarray]) -> list[str]:
 
 def from_canonical(values: np.ndarray, channel: str, unit: str) -> np.ndarray:
     """``values`` in the channel's canonical unit, expressed in ``unit``."""
-    canonical = CANONICAL_UNITS[channel]
+    canonical = CHANNEL_UNITS[channel]
     if unit not in _SIZE:
         raise ValueError(f"unknown unit {unit!r} for {channel}")
     scale = _SIZE[canonical] / _SIZE[unit]

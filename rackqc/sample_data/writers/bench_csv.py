@@ -14,8 +14,9 @@ from typing import Mapping
 
 import numpy as np
 
+from rackqc.domain.channels import CHANNEL_UNITS
 from rackqc.domain.records import BenchMeta
-from rackqc.sample_data.writers._bench import CANONICAL_UNITS, channel_order, from_canonical, header
+from rackqc.sample_data.writers._bench import channel_order, from_canonical, header
 
 #: printf format of each column.
 FORMATS = {"time": "%.3f", "rack_position": "%.4f", "pinion_angle": "%.3f", "rack_roll": "%.5f",
@@ -38,9 +39,9 @@ def write_bench_csv(path: str | Path, meta: BenchMeta, data: Mapping[str, np.nda
     units = dict(units or {})
     names = channel_order(meta.test, data)
     n = len(data[names[0]])
-    columns = [np.arange(n) / rate_hz] + [from_canonical(data[c], c, units.get(c, CANONICAL_UNITS[c]))
+    columns = [np.arange(n) / rate_hz] + [from_canonical(data[c], c, units.get(c, CHANNEL_UNITS[c]))
                                           for c in names]
-    labels = ["time [s]"] + [f"{c} [{units.get(c, CANONICAL_UNITS[c])}]" for c in names]
+    labels = ["time [s]"] + [f"{c} [{units.get(c, CHANNEL_UNITS[c])}]" for c in names]
     head = [f"# {key}: {value}" for key, value in header(meta).items()]
     head += [f"# sample_rate_hz: {rate_hz:g}", ",".join(labels)]
     out = io.StringIO()

@@ -15,10 +15,10 @@ from typing import Mapping
 import numpy as np
 from nptdms import ChannelObject, GroupObject, RootObject, TdmsWriter
 
+from rackqc.domain.channels import CHANNEL_UNITS, TDMS_NAMES
 from rackqc.domain.channels import TDMS_GROUP as GROUP
-from rackqc.domain.channels import TDMS_NAMES
 from rackqc.domain.records import BenchMeta
-from rackqc.sample_data.writers._bench import CANONICAL_UNITS, channel_order, from_canonical, header
+from rackqc.sample_data.writers._bench import channel_order, from_canonical, header
 
 
 def write_bench_tdms(path: str | Path, meta: BenchMeta, data: Mapping[str, np.ndarray],
@@ -38,7 +38,7 @@ def write_bench_tdms(path: str | Path, meta: BenchMeta, data: Mapping[str, np.nd
     start = np.datetime64(meta.start_time, "us")
     objects = [RootObject(header(meta)), GroupObject(GROUP)]
     for channel in channel_order(meta.test, data):
-        unit = units.get(channel, CANONICAL_UNITS[channel])
+        unit = units.get(channel, CHANNEL_UNITS[channel])
         properties = {"unit_string": unit, "wf_increment": 1.0 / rate_hz,
                       "wf_start_offset": 0.0, "wf_start_time": start}
         objects.append(ChannelObject(GROUP, TDMS_NAMES[channel],
