@@ -6,7 +6,7 @@ test loads it from this folder, the diagnosis proof copies it into a fresh one.
 
 import numpy as np
 
-from rackqc.effects.base import Effect, Parameter
+from rackqc.effects import Effect, Parameter
 
 FREQUENCY_HZ = 2.3
 
