@@ -10,7 +10,7 @@ per-tooth forces, equilibrium residual).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -40,12 +40,46 @@ from rackqc.physics.prediction import Prediction
 from rackqc.physics.roll import BENCH_ROLL_PER_BODY_ROLL
 
 _UM_PER_MM = 1000.0
-#: Rack positions per batch: Newton's arrays for a few hundred positions stay in cache;
-#: past a few thousand the cost per position doubles (docs/performance.md).
-CHUNK_POSITIONS = 256
+#: Rack positions per batch. numpy's cost per call (~0.8 ms a Newton evaluation) is paid once
+#: per batch, so one batch per pass is cheapest: a run's 1,500 positions cost 0.24 s in one
+#: batch, 0.44 s in six of 256 (docs/models.md, "Cost").
+CHUNK_POSITIONS = 4096
+#: Passes along the stroke: every 16th position from the analytical start, then every 4th and
+#: the rest warm-started from those solved (MultibodyModel._along_stroke).
+WARM_STRIDES = (16, 4, 1)
 #: Newton step caps per coordinate (w mm, φ rad, θ rad, s mm): a few µm of
 #: penetration each, so a step never jumps far past a change of contact set.
 _STEP_CAP = np.array([5e-3, 5e-4, 5e-4, 5e-3])
+
+
+@dataclass(eq=False)
+class _Solved:
+    """Equilibria at some rack positions, arrays (n, ...): poses (n, 4), flank forces (n, z, 2),
+    drive load, potential, residual (n, 3), iterations, converged, and the analytical start
+    poses (n, 4) (start_poses, before any warm start's correction)."""
+
+    pose: np.ndarray
+    tooth: np.ndarray
+    drive_load: np.ndarray
+    energy: np.ndarray
+    residual: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
+    start: np.ndarray
+
+    def __iter__(self):
+        return iter(getattr(self, f.name) for f in fields(self))
+
+    def __getitem__(self, index):
+        return tuple(self)[index]
+
+    @classmethod
+    def empty_like(cls, part: "_Solved", n: int) -> "_Solved":
+        return cls(*(np.zeros((n,) + a.shape[1:], dtype=a.dtype) for a in part))
+
+    def put(self, rows: np.ndarray, part: "_Solved") -> None:
+        for mine, theirs in zip(self, part):
+            mine[rows] = theirs
 
 
 @dataclass(frozen=True, eq=False)
@@ -105,6 +139,9 @@ class MultibodyModel:
     Coulomb coefficient on the flank normal forces; None converts the
     product's mesh_mu (:func:`flank_friction_mu`). tolerance: equilibrium
     residual, relative to the preload (N) and preload · r_p (N·mm).
+    warm_strides, chunk_positions: how the positions are solved, not what (WARM_STRIDES,
+    CHUNK_POSITIONS); ``(1,), 256`` is the solver before it was made faster, kept for
+    benchmarks/bench_multibody.py.
     """
 
     #: Bumped when a change of the code changes the predictions (compute recomputes them).
@@ -115,7 +152,8 @@ class MultibodyModel:
                  stiffness_N_per_mm: float = RACK_PINION_STIFFNESS_N_PER_MM,
                  facet_size_mm: float | None = CHORD_FACET_MM,
                  tip_diameter_mm: float | None = None, form_diameter_mm: float | None = None,
-                 mesh_mu_flank: float | None = None, tolerance: float = 1e-6, max_iterations: int = 40):
+                 mesh_mu_flank: float | None = None, tolerance: float = 1e-6, max_iterations: int = 40,
+                 warm_strides: tuple[int, ...] = WARM_STRIDES, chunk_positions: int = CHUNK_POSITIONS):
         self.product = product
         self.nodes = nodes
         self.exponent = exponent
@@ -126,6 +164,10 @@ class MultibodyModel:
         self.mesh_mu_flank = mesh_mu_flank
         self.tolerance = tolerance
         self.max_iterations = max_iterations
+        if not warm_strides or warm_strides[-1] != 1:
+            raise ValueError(f"warm_strides must end with 1 (every position solved), got {warm_strides}")
+        self.warm_strides = tuple(warm_strides)
+        self.chunk_positions = chunk_positions
 
     @property
     def flank_stiffness_N_per_mm(self) -> float:
@@ -155,25 +197,57 @@ class MultibodyModel:
         flanks = self.flanks()
         planes = rack_flank_planes(self.product, rack)
         s_unique, back = np.unique(np.asarray(kin.rack_position_mm, dtype=float), return_inverse=True)
-        blocks = [self._equilibria(planes, flanks, rack, s_unique[k:k + CHUNK_POSITIONS], drive)
-                  for k in range(0, s_unique.size, CHUNK_POSITIONS)]
-        solved = [np.concatenate(parts)[back] for parts in zip(*blocks)]
-        pose, tooth, drive_load, energy, residual, iterations, converged = solved
+        solved = self._along_stroke(planes, flanks, rack, s_unique, drive)
+        pose, tooth, drive_load, energy, residual, iterations, converged = (v[back] for v in solved[:7])
         for values in (pose, tooth, drive_load, energy):
             values[~converged] = np.nan
         return self._result(pose, tooth, drive_load, energy, residual, iterations, converged,
                             planes.position_mm[planes.position_mm.size // 2], kin.direction, flanks)
 
+    def _along_stroke(self, planes: FlankPlanes, flanks: PinionFlanks, rack: RackGeometry,
+                      s_nominal: np.ndarray, drive: str) -> _Solved:
+        """The equilibria at sorted rack positions s_nominal (n,), pass by pass (WARM_STRIDES).
+
+        Each pass solves every stride-th position not yet solved, starting from the
+        analytical start plus the correction Newton made at the positions already solved,
+        interpolated along the stroke (the pose varies smoothly between contact-set changes,
+        so a warm start needs 2-3 iterations where the analytical one needs 9). The result
+        does not depend on the start wherever the equilibrium is unique, which it is at all
+        but a few positions of a stiff rocking rack (docs/models.md, "Equilibrium and solver").
+        """
+        n = s_nominal.size
+        solved = None
+        done = np.zeros(n, dtype=bool)
+        correction = np.zeros((n, 4))
+        free = list(FREE[drive])
+        for stride in self.warm_strides:
+            now = np.flatnonzero(~done & (np.arange(n) % stride == 0))
+            good = np.flatnonzero(done & solved.converged) if solved is not None else []
+            if len(good):
+                moved = solved.pose[good] - solved.start[good]
+                for c in free:
+                    correction[now, c] = np.interp(s_nominal[now], s_nominal[good], moved[:, c])
+            for k in range(0, now.size, self.chunk_positions):
+                rows = now[k:k + self.chunk_positions]
+                part = self._equilibria(planes, flanks, rack, s_nominal[rows], drive, correction[rows])
+                solved = _Solved.empty_like(part, n) if solved is None else solved
+                solved.put(rows, part)
+            done[now] = True
+        return solved
+
     def _equilibria(self, planes: FlankPlanes, flanks: PinionFlanks, rack: RackGeometry,
-                    s_nominal: np.ndarray, drive: str):
-        """Poses (n, 4), flank forces (n, z, 2), drive load (n,), potential (n,), residual,
-        iterations, converged."""
+                    s_nominal: np.ndarray, drive: str, correction: np.ndarray | None = None) -> _Solved:
+        """The equilibria at rack positions s_nominal (n,), Newton from the start poses
+        (start_poses) plus ``correction`` (n, 4)."""
         y = planes.position_mm
         ordered = bool(np.all(np.isfinite(y)) and np.all(np.diff(y) > 0))
         inside = ordered & (s_nominal >= y[0]) & (s_nominal <= y[-1])
         reference = y.size // 2
         start = start_poses(self, planes, flanks, rack, np.where(inside, s_nominal, y[reference]),
                             reference, drive)
+        analytical_start = start
+        if correction is not None:
+            start = start + correction
         contacts = contact_set(planes, flanks, start, reference, self.flank_stiffness_N_per_mm)
         usable = inside & _reach_is_measured(planes, flanks, start[:, S])
         free = FREE[drive]
@@ -206,8 +280,8 @@ class MultibodyModel:
         if driven == THETA:
             load = load / flanks.pitch_radius_mm
         energy = self._potential(state, pose)
-        return (pose, flank_forces(contacts, state, pose.shape[0], flanks.teeth), load, energy,
-                solved.residual, solved.iterations, solved.converged & usable)
+        return _Solved(pose, flank_forces(contacts, state, pose.shape[0], flanks.teeth), load, energy,
+                       solved.residual, solved.iterations, solved.converged & usable, analytical_start)
 
     def _potential(self, state, pose: np.ndarray) -> np.ndarray:
         """U at poses (n, 4), N·mm: ∫ K δ^a dδ = f δ / (a + 1) per node, and the spring's
