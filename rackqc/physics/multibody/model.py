@@ -40,6 +40,25 @@ from rackqc.physics.prediction import Prediction
 from rackqc.physics.roll import BENCH_ROLL_PER_BODY_ROLL
 
 _UM_PER_MM = 1000.0
+
+#: What an engineer reads next to a multibody roll trace (docs/models.md, "Roll on production
+#: racks"; the figures there are from docs/img/multibody_production_roll.py). Plain text.
+ROLL_EXPLANATION = (
+    "The multibody roll contains the analytical roll (the difference between the left and right "
+    "helix angle of each tooth space) and adds what the seed calls the rack bar movements within "
+    "two consecutive rack vanes: while the pinion hands the load from one tooth space to the next, "
+    "a pitch or over-ball deviation makes the rack rest on one corner of a tooth, and it rocks "
+    "about its axis until the contacts balance again. "
+    "Those hand-overs are the narrow spikes; on production racks they make the multibody roll "
+    "1.2 to 1.9 times the analytical one peak to peak, and pitch and over-ball scatter alone "
+    "give 0.04 to 0.09 deg where the analytical model gives none. "
+    "They are not numerical: Gauss nodes, solver tolerance, starting point and stroke step change "
+    "the trace by less than 0.0001 deg. "
+    "Their width is set by the mesh stiffness: the default mesh is nearly rigid, so each hand-over "
+    "takes a few hundredths of a millimetre of stroke; real teeth also bend, which spreads each "
+    "spike wider and makes it lower, so a measured trace should look smoother than this one. "
+    "Whether the bench shows these spikes, and how wide, is what measured roll traces will decide."
+)
 #: Rack positions per batch. numpy's cost per call (~0.8 ms a Newton evaluation) is paid once
 #: per batch, so one batch per pass is cheapest: a run's 1,500 positions cost 0.24 s in one
 #: batch, 0.44 s in six of 256 (docs/models.md, "Cost").

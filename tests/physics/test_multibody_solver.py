@@ -1,0 +1,63 @@
+"""Multibody model: how the positions are solved does not change what is solved
+(docs/models.md, "Cost" and "Roll on production racks")."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.physics.multibody import MultibodyModel
+from rackqc.physics.multibody.model import ROLL_EXPLANATION
+from rackqc.sample_data.racks import scattered_rack
+
+PRODUCT = read_product(Path(__file__).parents[1] / "data" / "products" / "RP7-M20.toml")
+KIN = Kinematics.rack_drive(PRODUCT, stroke_mm=60.0, speed_mm_s=10.0, rate_hz=100.0)
+RACK = scattered_rack(PRODUCT, np.random.default_rng(6))           # production scatter, the largest spike
+
+
+@pytest.fixture(scope="module")
+def runs():
+    warm = MultibodyModel(PRODUCT).solve(RACK, KIN)
+    cold = MultibodyModel(PRODUCT, warm_strides=(1,), chunk_positions=256).solve(RACK, KIN)
+    return warm, cold
+
+
+def test_warm_started_passes_find_the_equilibria_every_position_finds_from_the_analytical_start(runs):
+    # On production racks the equilibrium is unique at every position: the spikes of the roll are
+    # not the solver picking one of two states (docs/models.md, "Roll on production racks").
+    warm, cold = runs
+    assert warm.converged.all() and cold.converged.all()
+    assert np.abs(warm.prediction.rack_roll_deg - cold.prediction.rack_roll_deg).max() < 1e-5
+    assert np.abs(warm.prediction.yoke_position_um - cold.prediction.yoke_position_um).max() < 1e-4
+    # The force to the Newton tolerance (1e-6 of the 900 N preload in each balance).
+    assert np.abs(warm.prediction.rack_force_N - cold.prediction.rack_force_N).max() < 5e-3
+
+
+def test_a_warm_start_needs_a_third_of_the_iterations(runs):
+    # The lever that pays besides one batch: the passes after the first start from their
+    # solved neighbours (median 3 iterations, against 9 from the analytical start).
+    warm, cold = runs
+    assert np.median(warm.iterations) <= 4 < 8 <= np.median(cold.iterations)
+
+
+def test_the_spikes_are_resolved_by_the_stroke_step_not_made_by_it():
+    # Each position is its own solve: the roll at 5 µm steps across the steepest spike is
+    # continuous (steps shrink with the step), and the 0.1 mm samples lie on it.
+    model = MultibodyModel(PRODUCT)
+    coarse = np.arange(-28.9, -28.5, 0.1)
+    fine = np.arange(-28.9, -28.5 + 1e-9, 0.005)
+    kin = lambda s: Kinematics(np.arange(s.size) * 0.01, s, np.ones(s.size, int),  # noqa: E731
+                               s * 360 / PRODUCT.travel_per_rev_mm)
+    roll_fine = model.predict(RACK, kin(fine)).rack_roll_deg
+    roll_finer = model.predict(RACK, kin(np.arange(-28.9, -28.5 + 1e-9, 0.0025))).rack_roll_deg
+    assert np.ptp(roll_fine) > 0.03                                   # a spike is there
+    assert np.abs(np.diff(roll_finer)).max() < 0.6 * np.abs(np.diff(roll_fine)).max()
+    assert model.predict(RACK, kin(coarse)).rack_roll_deg == pytest.approx(roll_fine[::20][:coarse.size], abs=1e-6)
+
+
+def test_the_roll_explanation_names_the_physics_in_plant_words():
+    sentences = [s for s in ROLL_EXPLANATION.split(". ") if s]
+    assert 3 <= len(sentences) <= 6
+    assert "two consecutive rack vanes" in ROLL_EXPLANATION and "deg" in ROLL_EXPLANATION
