@@ -112,8 +112,12 @@ def loaded_intervals(flanks: PinionFlanks, pose: FlankPose, pieces: np.ndarray) 
     its answer.
     """
     shape = pieces.shape[:-1]
-    lo, hi = pieces[..., 0].ravel(), pieces[..., 1].ravel()
-    flat = pose.take(np.repeat(np.arange(shape[0]), shape[1]))
+    start, stop = pieces[..., 0].ravel(), pieces[..., 1].ravel()
+    # A third of the pieces lie off the face (both ends clipped together): they carry nothing,
+    # and leaving them out of the search saves a fifth of a run.
+    some = np.flatnonzero(stop > start)
+    lo, hi = start[some], stop[some]
+    flat = pose.take(np.repeat(np.arange(shape[0]), shape[1])[some])
     d_lo, g_lo, c_lo, *_ = flat.at(flanks, lo)
     d_hi, g_hi, *_ = flat.at(flanks, hi)
     rising, falling = g_lo > 0.0, g_hi < 0.0
@@ -149,7 +153,9 @@ def loaded_intervals(flanks: PinionFlanks, pose: FlankPose, pieces: np.ndarray) 
         sub = flat.take(k)
         bracket = (outer, top[k]) if sign < 0 else (top[k], outer)
         ends[k] = _bracketed_root(lambda x, sub=sub: sub.at(flanks, x)[0:2], *bracket, sign > 0, guess)
-    return np.stack([left, right], axis=-1).reshape(shape + (2,))
+    intervals = np.stack([start, start], axis=-1)
+    intervals[some] = np.stack([left, right], axis=-1)
+    return intervals.reshape(shape + (2,))
 
 
 def gauss_nodes(intervals: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
