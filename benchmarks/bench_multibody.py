@@ -3,7 +3,9 @@
     python benchmarks/bench_multibody.py [--repeat N]
 
 One rack-drive run of RP7-M20 (both strokes, ±75 mm, 0.1 mm steps: 3000
-samples) on one core, against the 1 s target, in the default reading of K (per
+samples) on one core, against the 0.1 s target of issue 15 and against the solver
+as it was before it (blocks of 256 positions, each from the analytical start),
+measured in the same run, lever by lever; in the default reading of K (per
 node of chord facets) and in the one-node-per-flank reading; then how the cost
 grows with the Gauss nodes per loaded interval and with the number of rack
 positions, and what the
@@ -40,7 +42,11 @@ from rackqc.physics.multibody.solver import newton
 from rackqc.sample_data.racks import scattered_rack
 
 PRODUCT_FILE = Path(__file__).parents[1] / "tests" / "data" / "products" / "RP7-M20.toml"
-TARGET_S = 1.0
+TARGET_S = 0.1
+#: The solver before issue 15, and each lever alone (MultibodyModel's solver options).
+SOLVERS = {"before (6 blocks of 256 positions, analytical start)": dict(warm_strides=(1,), chunk_positions=256),
+           "one batch, analytical start": dict(warm_strides=(1,)),
+           "one batch, warm-started passes (default)": dict()}
 
 
 def production_rack(product, seed: int = 7) -> RackGeometry:
@@ -103,13 +109,23 @@ def main() -> None:
 
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (other work slows every figure)")
     positions = np.unique(kin.rack_position_mm).size
+    print(f"one rack-drive run, default reading, by solver ({positions} positions), CPU s:")
+    before = None
+    for label, options in SOLVERS.items():
+        m = MultibodyModel(product, **options)
+        run = m.solve(rack, kin)
+        cpu, wall = best_time(lambda: m.predict(rack, kin), args.repeat)
+        before = cpu if before is None else before
+        print(f"  {label}: {cpu:.3f} s = {cpu / before:.2f} x before, {cpu / TARGET_S:.2f} x the "
+              f"{TARGET_S} s target (wall {wall:.3f} s); iterations median {np.median(run.iterations):.0f}, "
+              f"max {run.iterations.max()}")
     for label, facet in (("K per node of chord facets (default)", CHORD_FACET_MM), ("K per whole flank", None)):
         m = MultibodyModel(product, facet_size_mm=facet)
         run = m.solve(rack, kin)
         cpu, wall = best_time(lambda: m.predict(rack, kin), args.repeat)
         print(f"one rack-drive run, {label}: {kin.time_s.size} samples ({positions} positions), "
               f"{m.nodes} nodes per loaded interval")
-        print(f"  CPU time {cpu:.3f} s = {cpu / TARGET_S:.2f} x the {TARGET_S:.0f} s target (wall {wall:.3f} s); "
+        print(f"  CPU time {cpu:.3f} s = {cpu / TARGET_S:.2f} x the {TARGET_S} s target (wall {wall:.3f} s); "
               f"Newton iterations median {np.median(run.iterations):.0f}, max {run.iterations.max()}, "
               f"converged {run.converged.mean():.0%}")
     cpu, _ = best_time(lambda: model.predict(rack, kin), args.repeat)
