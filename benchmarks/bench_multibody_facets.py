@@ -10,7 +10,7 @@ lead error's yoke and roll against eq. 16 (HELIX_R_07 = 26.02°, limit ±20 %), 
 change of the single-error signatures (helix, pitch, over-ball; yoke and roll, relative to
 their peak) from 2 to 4 Gauss nodes per loaded interval and from 4 to 8 (limit 2 %: the face
 itself is not sampled, flank_line), and the CPU time of one rack-drive run with a
-production rack at 2, 4 and 8 nodes (limit 1 s on one core). The single-error racks are
+production rack at 2, 4 and 8 nodes (limit 0.1 s on one core, issue 15; issue 3 allowed 1 s). The single-error racks are
 those of tests/physics/test_multibody.py.
 """
 
@@ -105,7 +105,7 @@ def main() -> None:
         print(f"{facet:8.2f} | {model.flank_stiffness_N_per_mm / model.stiffness_N_per_mm:16.0f} | "
               f"{np.ptp(ripple.yoke_position_um):.4f}, {np.ptp(ripple.rack_roll_deg):.2e} | "
               f"{lead[0]:.2f}, {lead[1]:.2f} | {100 * changes[0]:.3f} %, {100 * changes[1]:.4f} % | "
-              + ", ".join(f"{c:.2f}" for c in cost) + f" (target {TARGET_S:.0f} s)", flush=True)
+              + ", ".join(f"{c:.2f}" for c in cost) + f" (target {TARGET_S} s)", flush=True)
 
 
 if __name__ == "__main__":
