@@ -9,7 +9,10 @@ import pytest
 from rackqc.domain.kinematics import Kinematics
 from rackqc.domain.product import read_product
 from rackqc.physics.multibody import MultibodyModel
-from rackqc.physics.multibody.model import ROLL_EXPLANATION
+from rackqc.physics.multibody.contact import CHORD_FACET_MM
+from rackqc.physics.multibody.equilibrium import FREE, contact_set
+from rackqc.physics.multibody.model import ROLL_EXPLANATION, start_poses
+from rackqc.physics.multibody.rack_flanks import rack_flank_planes
 from rackqc.sample_data.racks import scattered_rack
 
 PRODUCT = read_product(Path(__file__).parents[1] / "data" / "products" / "RP7-M20.toml")
@@ -20,11 +23,13 @@ RACK = scattered_rack(PRODUCT, np.random.default_rng(6))           # production 
 @pytest.fixture(scope="module")
 def runs():
     warm = MultibodyModel(PRODUCT).solve(RACK, KIN)
-    cold = MultibodyModel(PRODUCT, warm_strides=(1,), chunk_positions=256).solve(RACK, KIN)
+    # The solver as it was before issue 15: blocks of 256 positions, each from the analytical
+    # start, the balances by numpy.
+    cold = MultibodyModel(PRODUCT, warm_strides=(1,), chunk_positions=256, kernel="numpy").solve(RACK, KIN)
     return warm, cold
 
 
-def test_warm_started_passes_find_the_equilibria_every_position_finds_from_the_analytical_start(runs):
+def test_the_fast_solver_finds_the_equilibria_the_old_one_found_at_every_position(runs):
     # On production racks the equilibrium is unique at every position: the spikes of the roll are
     # not the solver picking one of two states (docs/models.md, "Roll on production racks").
     warm, cold = runs
@@ -33,6 +38,28 @@ def test_warm_started_passes_find_the_equilibria_every_position_finds_from_the_a
     assert np.abs(warm.prediction.yoke_position_um - cold.prediction.yoke_position_um).max() < 1e-4
     # The force to the Newton tolerance (1e-6 of the 900 N preload in each balance).
     assert np.abs(warm.prediction.rack_force_N - cold.prediction.rack_force_N).max() < 5e-3
+
+
+@pytest.mark.parametrize("drive, facet, exponent", [
+    ("rack_drive", CHORD_FACET_MM, 1.0), ("pinion_drive", None, 1.0), ("rack_drive", None, 1.5),
+], ids=["rack_drive-chord_facets", "pinion_drive-per_flank", "rack_drive-exponent_1.5"])
+def test_the_compiled_kernel_evaluates_the_balances_the_numpy_path_does(drive, facet, exponent):
+    # Newton's evaluate(q, rows) both ways, at poses a few µm and 0.02° off the start (so that
+    # contacts open and close), for every other position (as Newton asks once some converged).
+    model = MultibodyModel(PRODUCT, facet_size_mm=facet, exponent=exponent)
+    flanks, planes = model.flanks(), rack_flank_planes(PRODUCT, RACK)
+    s = np.arange(-30.0, 30.0, 0.37)
+    reference = planes.position_mm.size // 2
+    start = start_poses(model, planes, flanks, RACK, s, reference, drive)
+    contacts = contact_set(planes, flanks, start, reference, model.flank_stiffness_N_per_mm)
+    free = FREE[drive]
+    q = start[:, free] + np.random.default_rng(1).normal(0.0, [2e-3, 3e-4, 3e-4], (s.size, 3))
+    rows = np.arange(0, s.size, 2)
+    compiled = model._kernel_evaluate(flanks, contacts, start, free)(q[rows], rows)
+    reference_values = model._numpy_evaluate(flanks, contacts, start, free)(q[rows], rows)
+    assert np.abs(reference_values[0]).max() > 1.0                      # contacts carry load there
+    for mine, theirs in zip(compiled, reference_values):
+        assert mine == pytest.approx(theirs, rel=1e-8, abs=1e-9 * np.abs(theirs).max())
 
 
 def test_a_warm_start_needs_a_third_of_the_iterations(runs):

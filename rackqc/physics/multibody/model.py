@@ -33,6 +33,7 @@ from rackqc.physics.multibody.equilibrium import (
     flank_forces,
     spaces_in_reach,
 )
+from rackqc.physics.multibody.kernel import balance_kernel, geometry
 from rackqc.physics.multibody.pinion_surface import PinionFlanks, pinion_flanks
 from rackqc.physics.multibody.rack_flanks import FlankPlanes, rack_flank_planes
 from rackqc.physics.multibody.solver import newton
@@ -158,9 +159,10 @@ class MultibodyModel:
     Coulomb coefficient on the flank normal forces; None converts the
     product's mesh_mu (:func:`flank_friction_mu`). tolerance: equilibrium
     residual, relative to the preload (N) and preload · r_p (N·mm).
-    warm_strides, chunk_positions: how the positions are solved, not what (WARM_STRIDES,
-    CHUNK_POSITIONS); ``(1,), 256`` is the solver before it was made faster, kept for
-    benchmarks/bench_multibody.py.
+    warm_strides, chunk_positions, kernel: how the positions are solved, not what
+    (WARM_STRIDES, CHUNK_POSITIONS; kernel "numba" evaluates Newton's balances by the
+    compiled kernel.py, "numpy" by equilibrium.py, the reference); ``(1,), 256, "numpy"``
+    is the solver before it was made faster, kept for benchmarks/bench_multibody.py.
     """
 
     #: Bumped when a change of the code changes the predictions (compute recomputes them).
@@ -172,7 +174,8 @@ class MultibodyModel:
                  facet_size_mm: float | None = CHORD_FACET_MM,
                  tip_diameter_mm: float | None = None, form_diameter_mm: float | None = None,
                  mesh_mu_flank: float | None = None, tolerance: float = 1e-6, max_iterations: int = 40,
-                 warm_strides: tuple[int, ...] = WARM_STRIDES, chunk_positions: int = CHUNK_POSITIONS):
+                 warm_strides: tuple[int, ...] = WARM_STRIDES, chunk_positions: int = CHUNK_POSITIONS,
+                 kernel: str = "numba"):
         self.product = product
         self.nodes = nodes
         self.exponent = exponent
@@ -187,6 +190,9 @@ class MultibodyModel:
             raise ValueError(f"warm_strides must end with 1 (every position solved), got {warm_strides}")
         self.warm_strides = tuple(warm_strides)
         self.chunk_positions = chunk_positions
+        if kernel not in ("numba", "numpy"):
+            raise ValueError(f"kernel must be 'numba' or 'numpy', got {kernel!r}")
+        self.kernel = kernel
 
     @property
     def flank_stiffness_N_per_mm(self) -> float:
@@ -270,6 +276,34 @@ class MultibodyModel:
         contacts = contact_set(planes, flanks, start, reference, self.flank_stiffness_N_per_mm)
         usable = inside & _reach_is_measured(planes, flanks, start[:, S])
         free = FREE[drive]
+        make = self._kernel_evaluate if self.kernel == "numba" else self._numpy_evaluate
+        return self._solved(flanks, contacts, start, analytical_start, usable, drive,
+                            make(flanks, contacts, start, free))
+
+    def _kernel_evaluate(self, flanks: PinionFlanks, contacts, start: np.ndarray, free: tuple):
+        """Newton's evaluate(q, rows) by the compiled kernel.balance_kernel."""
+        yoke = self.product.yoke
+        g = geometry(flanks)
+        xi, wi = np.polynomial.legendre.leggauss(self.nodes)
+        free_index = np.array(free, dtype=np.int64)
+        row = contacts.row.astype(np.int64)
+
+        def evaluate(q, rows):
+            # Converged positions leave the batch: the kernel skips the flanks of positions
+            # without a slot.
+            slot = np.full(start.shape[0], -1, dtype=np.int64)
+            slot[rows] = np.arange(rows.size)
+            pose = start[rows].copy()
+            pose[:, free] = q
+            return balance_kernel(g, row, contacts.normal_x, contacts.normal_y, contacts.normal_z,
+                                  contacts.offset, contacts.chi_offset, contacts.side, contacts.stiffness,
+                                  slot, pose, free_index, float(self.exponent), xi, wi, yoke.preload_N,
+                                  yoke.spring_rate_N_per_mm)
+
+        return evaluate
+
+    def _numpy_evaluate(self, flanks: PinionFlanks, contacts, start: np.ndarray, free: tuple):
+        """Newton's evaluate(q, rows) by equilibrium.contact_state and balance (the reference)."""
         yoke = self.product.yoke
         subset = {"rows": None, "contacts": contacts}
 
@@ -286,6 +320,13 @@ class MultibodyModel:
                                          yoke.spring_rate_N_per_mm)
             return residual, jacobian, self._potential(state, pose)
 
+        return evaluate
+
+    def _solved(self, flanks: PinionFlanks, contacts, start, analytical_start, usable, drive: str,
+                evaluate) -> _Solved:
+        """Newton from ``start`` with ``evaluate``; the state at the solution by the numpy path."""
+        free = FREE[drive]
+        yoke = self.product.yoke
         moment_scale = yoke.preload_N * flanks.pitch_radius_mm
         scale = np.array([yoke.preload_N, moment_scale, moment_scale, yoke.preload_N])[list(free)]
         solved = newton(evaluate, start[:, free], scale, _STEP_CAP[list(free)],
