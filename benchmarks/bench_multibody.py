@@ -4,8 +4,9 @@
 
 One rack-drive run of RP7-M20 (both strokes, ±75 mm, 0.1 mm steps: 3000
 samples) on one core, against the 0.1 s target of issue 15 and against the solver
-as it was before it (blocks of 256 positions, each from the analytical start),
-measured in the same run, lever by lever; in the default reading of K (per
+as it was before it (numpy, blocks of 256 positions, each from the analytical start),
+measured in the same run, lever by lever, and what a new process pays for its first
+run (numba's compile, or its cache); in the default reading of K (per
 node of chord facets) and in the one-node-per-flank reading; then how the cost
 grows with the Gauss nodes per loaded interval and with the number of rack
 positions, and what the
@@ -25,6 +26,9 @@ for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
 
 import argparse  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -44,9 +48,24 @@ from rackqc.sample_data.racks import scattered_rack
 PRODUCT_FILE = Path(__file__).parents[1] / "tests" / "data" / "products" / "RP7-M20.toml"
 TARGET_S = 0.1
 #: The solver before issue 15, and each lever alone (MultibodyModel's solver options).
-SOLVERS = {"before (6 blocks of 256 positions, analytical start)": dict(warm_strides=(1,), chunk_positions=256),
-           "one batch, analytical start": dict(warm_strides=(1,)),
-           "one batch, warm-started passes (default)": dict()}
+SOLVERS = {"before (numpy, 6 blocks of 256 positions, analytical start)":
+           dict(warm_strides=(1,), chunk_positions=256, kernel="numpy"),
+           "numpy, one batch, analytical start": dict(warm_strides=(1,), kernel="numpy"),
+           "numpy, one batch, warm-started passes": dict(kernel="numpy"),
+           "numba kernel, one batch, analytical start": dict(warm_strides=(1,)),
+           "numba kernel, one batch, warm-started passes (default)": dict()}
+#: A new process's first run: imports, the kernel compiled or loaded from numba's cache, one run.
+COLD_PROCESS = """
+import time
+from bench_multibody import PRODUCT_FILE, production_rack
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.physics.multibody import MultibodyModel
+product = read_product(PRODUCT_FILE)
+MultibodyModel(product).predict(production_rack(product),
+                                Kinematics.rack_drive(product, stroke_mm=75.0, speed_mm_s=10.0, rate_hz=100.0))
+print(time.process_time())
+"""
 
 
 def production_rack(product, seed: int = 7) -> RackGeometry:
@@ -130,6 +149,14 @@ def main() -> None:
               f"converged {run.converged.mean():.0%}")
     cpu, _ = best_time(lambda: model.predict(rack, kin), args.repeat)
 
+    with tempfile.TemporaryDirectory() as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": os.pathsep.join(
+            [str(Path(__file__).parents[1]), str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")])}
+        first, cached = (float(subprocess.run([sys.executable, "-c", COLD_PROCESS], env=env, check=True,
+                                              capture_output=True, text=True).stdout) for _ in range(2))
+    print(f"a new process, imports and its first run: {first:.2f} s CPU compiling the kernel (empty numba "
+          f"cache), {cached:.2f} s with the kernel cached; every later run {cpu:.3f} s")
+
     print("cost against Gauss nodes per loaded interval (0.1 mm steps), CPU s:")
     for nodes in (2, 4, 8, 16):
         m = MultibodyModel(product, nodes=nodes)
@@ -147,8 +174,10 @@ def main() -> None:
     c0 = time.process_time()
     per_position_newton(model, rack, sample)
     per = (time.process_time() - c0) / sample.size
-    print(f"alternative, one warm-started Newton per position: {per * 1e6:.0f} µs per position (CPU), "
-          f"{per * positions:.2f} s per run ({per * positions / cpu:.1f} x the batched run)")
+    numpy_batch, _ = best_time(lambda: MultibodyModel(product, kernel="numpy").predict(rack, kin), args.repeat)
+    print(f"alternative, one warm-started Newton per position (numpy balances): {per * 1e6:.0f} µs per "
+          f"position (CPU), {per * positions:.2f} s per run ({per * positions / numpy_batch:.1f} x the "
+          f"batched run with numpy balances)")
 
 
 if __name__ == "__main__":

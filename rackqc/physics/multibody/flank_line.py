@@ -161,14 +161,15 @@ def loaded_intervals(flanks: PinionFlanks, pose: FlankPose, pieces: np.ndarray) 
 def gauss_nodes(intervals: np.ndarray, order: int) -> tuple[np.ndarray, np.ndarray]:
     """Gauss-Legendre stations and weights (mm) of ``order`` nodes on each interval (..., 2),
     shaped (..., order)."""
-    xi, wi = _legendre(order)
+    xi, wi = legendre(order)
     mid = 0.5 * (intervals[..., 0] + intervals[..., 1])
     half = 0.5 * (intervals[..., 1] - intervals[..., 0])
     return mid[..., None] + half[..., None] * xi, half[..., None] * wi
 
 
 @lru_cache(maxsize=None)
-def _legendre(order: int) -> tuple[np.ndarray, np.ndarray]:
+def legendre(order: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on [-1, 1], computed once per order (6 ms each)."""
     return np.polynomial.legendre.leggauss(order)
 
 

@@ -33,6 +33,7 @@ from rackqc.physics.multibody.equilibrium import (
     flank_forces,
     spaces_in_reach,
 )
+from rackqc.physics.multibody.flank_line import legendre
 from rackqc.physics.multibody.kernel import balance_kernel, geometry
 from rackqc.physics.multibody.pinion_surface import PinionFlanks, pinion_flanks
 from rackqc.physics.multibody.rack_flanks import FlankPlanes, rack_flank_planes
@@ -60,9 +61,9 @@ ROLL_EXPLANATION = (
     "spike wider and makes it lower, so a measured trace should look smoother than this one. "
     "Whether the bench shows these spikes, and how wide, is what measured roll traces will decide."
 )
-#: Rack positions per batch. numpy's cost per call (~0.8 ms a Newton evaluation) is paid once
-#: per batch, so one batch per pass is cheapest: a run's 1,500 positions cost 0.24 s in one
-#: batch, 0.44 s in six of 256 (docs/models.md, "Cost").
+#: Rack positions per batch. The cost per call of a Newton evaluation (~0.8 ms with numpy's
+#: balances) is paid once per batch, so one batch per pass is cheapest: with numpy a run's
+#: 1,500 positions cost 0.28 s in one batch, 0.50 s in six of 256 (docs/models.md, "Cost").
 CHUNK_POSITIONS = 4096
 #: Passes along the stroke: every 16th position from the analytical start, then every 4th and
 #: the rest warm-started from those solved (MultibodyModel._along_stroke).
@@ -193,13 +194,17 @@ class MultibodyModel:
         if kernel not in ("numba", "numpy"):
             raise ValueError(f"kernel must be 'numba' or 'numpy', got {kernel!r}")
         self.kernel = kernel
+        self._flanks: PinionFlanks | None = None
 
     @property
     def flank_stiffness_N_per_mm(self) -> float:
         return flank_stiffness(self.stiffness_N_per_mm, self.product.rack.face_width_mm, self.facet_size_mm)
 
     def flanks(self) -> PinionFlanks:
-        return pinion_flanks(self.product, self.tip_diameter_mm, self.form_diameter_mm)
+        # Computed once per model: the undercut point alone is 13 ms, a fifth of a run.
+        if self._flanks is None:
+            self._flanks = pinion_flanks(self.product, self.tip_diameter_mm, self.form_diameter_mm)
+        return self._flanks
 
     def predict(self, rack: RackGeometry, kin: Kinematics, drive: str = "rack_drive") -> Prediction:
         """Bench channels of one gear set, arrays (n_samples,): yoke µm, roll deg, force N, torque N·m."""
@@ -284,7 +289,7 @@ class MultibodyModel:
         """Newton's evaluate(q, rows) by the compiled kernel.balance_kernel."""
         yoke = self.product.yoke
         g = geometry(flanks)
-        xi, wi = np.polynomial.legendre.leggauss(self.nodes)
+        xi, wi = legendre(self.nodes)
         free_index = np.array(free, dtype=np.int64)
         row = contacts.row.astype(np.int64)
 
