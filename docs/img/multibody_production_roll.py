@@ -100,6 +100,18 @@ def main() -> None:
     j = int(np.argmin(np.abs(y - spike)))
     print(f"  nearest spaces {j:02d}-{j + 2:02d}: pitch {np.round(shown.pitch_um[j - 1:j + 2], 1)} µm, "
           f"over-ball {np.round(shown.overball_dev_mm[j - 1:j + 2] * 1000, 1)} µm")
+    print("  which flanks carry the rack across the spike (space and flank: N):")
+    across = spike + np.array([-0.5, -0.2, -0.1, -0.05, 0.0, 0.05, 0.1, 0.2, 0.5])
+    run = stiff.solve(shown, kinematics(across))
+    reference = y.size // 2                  # the space that holds pinion tooth 0 at θ = 0
+    for k, s_k in enumerate(across):
+        loads = []
+        for tooth, side in zip(*np.nonzero(run.tooth_force_N[k] > 1.0)):
+            space = min((i for i in range(y.size) if (i - reference) % PRODUCT.pinion.teeth == tooth),
+                        key=lambda i: abs(y[i] - s_k))
+            loads.append(f"{space + 1:02d}{'LR'[side]} {run.tooth_force_N[k, tooth, side]:.0f}")
+        print(f"    s {s_k:7.2f} mm: roll {run.prediction.rack_roll_deg[k]:+.4f}°, yoke "
+              f"{run.prediction.yoke_position_um[k]:5.2f} µm; " + ", ".join(loads))
 
     fig, axes = plt.subplots(2, 2, figsize=(12, 8.5))
     an = analytical.predict(shown, kin)
