@@ -10,7 +10,7 @@ per-tooth forces, equilibrium residual).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -33,6 +33,8 @@ from rackqc.physics.multibody.equilibrium import (
     flank_forces,
     spaces_in_reach,
 )
+from rackqc.physics.multibody.flank_line import legendre
+from rackqc.physics.multibody.kernel import balance_kernel, geometry
 from rackqc.physics.multibody.pinion_surface import PinionFlanks, pinion_flanks
 from rackqc.physics.multibody.rack_flanks import FlankPlanes, rack_flank_planes
 from rackqc.physics.multibody.solver import newton
@@ -40,12 +42,65 @@ from rackqc.physics.prediction import Prediction
 from rackqc.physics.roll import BENCH_ROLL_PER_BODY_ROLL
 
 _UM_PER_MM = 1000.0
-#: Rack positions per batch: Newton's arrays for a few hundred positions stay in cache;
-#: past a few thousand the cost per position doubles (docs/performance.md).
-CHUNK_POSITIONS = 256
+
+#: What an engineer reads next to a multibody roll trace (docs/models.md, "Roll on production
+#: racks"; the figures there are from docs/img/multibody_production_roll.py). Plain text.
+ROLL_EXPLANATION = (
+    "The multibody roll contains the analytical roll (the difference between the left and right "
+    "helix angle of each tooth space) and adds what the seed calls the rack bar movements within "
+    "two consecutive rack vanes: while the pinion hands the load from one tooth space to the next, "
+    "a pitch or over-ball deviation makes the rack rest on one corner of a tooth, and it rocks "
+    "about its axis until the contacts balance again. "
+    "Those hand-overs are the narrow spikes; on production racks they make the multibody roll "
+    "1.2 to 1.9 times the analytical one peak to peak, and pitch and over-ball scatter alone "
+    "give 0.04 to 0.09 deg where the analytical model gives none. "
+    "They are not numerical: Gauss nodes, solver tolerance, starting point and stroke step change "
+    "the trace by less than 0.0001 deg. "
+    "Their width is set by the mesh stiffness: the default mesh is nearly rigid, so each hand-over "
+    "takes a few hundredths of a millimetre of stroke; real teeth also bend, which spreads each "
+    "spike wider and makes it lower, so a measured trace should look smoother than this one. "
+    "Whether the bench shows these spikes, and how wide, is what measured roll traces will decide."
+)
+#: Rack positions per batch. The cost per call of a Newton evaluation (~0.8 ms with numpy's
+#: balances) is paid once per batch, so one batch per pass is cheapest: with numpy a run's
+#: 1,500 positions cost 0.28 s in one batch, 0.50 s in six of 256 (docs/models.md, "Cost").
+CHUNK_POSITIONS = 4096
+#: Passes along the stroke: every 16th position from the analytical start, then every 4th and
+#: the rest warm-started from those solved (MultibodyModel._along_stroke).
+WARM_STRIDES = (16, 4, 1)
 #: Newton step caps per coordinate (w mm, φ rad, θ rad, s mm): a few µm of
 #: penetration each, so a step never jumps far past a change of contact set.
 _STEP_CAP = np.array([5e-3, 5e-4, 5e-4, 5e-3])
+
+
+@dataclass(eq=False)
+class _Solved:
+    """Equilibria at some rack positions, arrays (n, ...): poses (n, 4), flank forces (n, z, 2),
+    drive load, potential, residual (n, 3), iterations, converged, and the analytical start
+    poses (n, 4) (start_poses, before any warm start's correction)."""
+
+    pose: np.ndarray
+    tooth: np.ndarray
+    drive_load: np.ndarray
+    energy: np.ndarray
+    residual: np.ndarray
+    iterations: np.ndarray
+    converged: np.ndarray
+    start: np.ndarray
+
+    def __iter__(self):
+        return iter(getattr(self, f.name) for f in fields(self))
+
+    def __getitem__(self, index):
+        return tuple(self)[index]
+
+    @classmethod
+    def empty_like(cls, part: "_Solved", n: int) -> "_Solved":
+        return cls(*(np.zeros((n,) + a.shape[1:], dtype=a.dtype) for a in part))
+
+    def put(self, rows: np.ndarray, part: "_Solved") -> None:
+        for mine, theirs in zip(self, part):
+            mine[rows] = theirs
 
 
 @dataclass(frozen=True, eq=False)
@@ -105,6 +160,10 @@ class MultibodyModel:
     Coulomb coefficient on the flank normal forces; None converts the
     product's mesh_mu (:func:`flank_friction_mu`). tolerance: equilibrium
     residual, relative to the preload (N) and preload · r_p (N·mm).
+    warm_strides, chunk_positions, kernel: how the positions are solved, not what
+    (WARM_STRIDES, CHUNK_POSITIONS; kernel "numba" evaluates Newton's balances by the
+    compiled kernel.py, "numpy" by equilibrium.py, the reference); ``(1,), 256, "numpy"``
+    is the solver before it was made faster, kept for benchmarks/bench_multibody.py.
     """
 
     #: Bumped when a change of the code changes the predictions (compute recomputes them).
@@ -115,7 +174,9 @@ class MultibodyModel:
                  stiffness_N_per_mm: float = RACK_PINION_STIFFNESS_N_PER_MM,
                  facet_size_mm: float | None = CHORD_FACET_MM,
                  tip_diameter_mm: float | None = None, form_diameter_mm: float | None = None,
-                 mesh_mu_flank: float | None = None, tolerance: float = 1e-6, max_iterations: int = 40):
+                 mesh_mu_flank: float | None = None, tolerance: float = 1e-6, max_iterations: int = 40,
+                 warm_strides: tuple[int, ...] = WARM_STRIDES, chunk_positions: int = CHUNK_POSITIONS,
+                 kernel: str = "numba"):
         self.product = product
         self.nodes = nodes
         self.exponent = exponent
@@ -126,13 +187,24 @@ class MultibodyModel:
         self.mesh_mu_flank = mesh_mu_flank
         self.tolerance = tolerance
         self.max_iterations = max_iterations
+        if not warm_strides or warm_strides[-1] != 1:
+            raise ValueError(f"warm_strides must end with 1 (every position solved), got {warm_strides}")
+        self.warm_strides = tuple(warm_strides)
+        self.chunk_positions = chunk_positions
+        if kernel not in ("numba", "numpy"):
+            raise ValueError(f"kernel must be 'numba' or 'numpy', got {kernel!r}")
+        self.kernel = kernel
+        self._flanks: PinionFlanks | None = None
 
     @property
     def flank_stiffness_N_per_mm(self) -> float:
         return flank_stiffness(self.stiffness_N_per_mm, self.product.rack.face_width_mm, self.facet_size_mm)
 
     def flanks(self) -> PinionFlanks:
-        return pinion_flanks(self.product, self.tip_diameter_mm, self.form_diameter_mm)
+        # Computed once per model: the undercut point alone is 13 ms, a fifth of a run.
+        if self._flanks is None:
+            self._flanks = pinion_flanks(self.product, self.tip_diameter_mm, self.form_diameter_mm)
+        return self._flanks
 
     def predict(self, rack: RackGeometry, kin: Kinematics, drive: str = "rack_drive") -> Prediction:
         """Bench channels of one gear set, arrays (n_samples,): yoke µm, roll deg, force N, torque N·m."""
@@ -155,28 +227,88 @@ class MultibodyModel:
         flanks = self.flanks()
         planes = rack_flank_planes(self.product, rack)
         s_unique, back = np.unique(np.asarray(kin.rack_position_mm, dtype=float), return_inverse=True)
-        blocks = [self._equilibria(planes, flanks, rack, s_unique[k:k + CHUNK_POSITIONS], drive)
-                  for k in range(0, s_unique.size, CHUNK_POSITIONS)]
-        solved = [np.concatenate(parts)[back] for parts in zip(*blocks)]
-        pose, tooth, drive_load, energy, residual, iterations, converged = solved
+        solved = self._along_stroke(planes, flanks, rack, s_unique, drive)
+        pose, tooth, drive_load, energy, residual, iterations, converged = (v[back] for v in solved[:7])
         for values in (pose, tooth, drive_load, energy):
             values[~converged] = np.nan
         return self._result(pose, tooth, drive_load, energy, residual, iterations, converged,
                             planes.position_mm[planes.position_mm.size // 2], kin.direction, flanks)
 
+    def _along_stroke(self, planes: FlankPlanes, flanks: PinionFlanks, rack: RackGeometry,
+                      s_nominal: np.ndarray, drive: str) -> _Solved:
+        """The equilibria at sorted rack positions s_nominal (n,), pass by pass (WARM_STRIDES).
+
+        Each pass solves every stride-th position not yet solved, starting from the
+        analytical start plus the correction Newton made at the positions already solved,
+        interpolated along the stroke (the pose varies smoothly between contact-set changes,
+        so a warm start needs 2-3 iterations where the analytical one needs 9). The result
+        does not depend on the start wherever the equilibrium is unique, which it is at all
+        but a few positions of a stiff rocking rack (docs/models.md, "Equilibrium and solver").
+        """
+        n = s_nominal.size
+        solved = None
+        done = np.zeros(n, dtype=bool)
+        correction = np.zeros((n, 4))
+        free = list(FREE[drive])
+        for stride in self.warm_strides:
+            now = np.flatnonzero(~done & (np.arange(n) % stride == 0))
+            good = np.flatnonzero(done & solved.converged) if solved is not None else []
+            if len(good):
+                moved = solved.pose[good] - solved.start[good]
+                for c in free:
+                    correction[now, c] = np.interp(s_nominal[now], s_nominal[good], moved[:, c])
+            for k in range(0, now.size, self.chunk_positions):
+                rows = now[k:k + self.chunk_positions]
+                part = self._equilibria(planes, flanks, rack, s_nominal[rows], drive, correction[rows])
+                solved = _Solved.empty_like(part, n) if solved is None else solved
+                solved.put(rows, part)
+            done[now] = True
+        return solved
+
     def _equilibria(self, planes: FlankPlanes, flanks: PinionFlanks, rack: RackGeometry,
-                    s_nominal: np.ndarray, drive: str):
-        """Poses (n, 4), flank forces (n, z, 2), drive load (n,), potential (n,), residual,
-        iterations, converged."""
+                    s_nominal: np.ndarray, drive: str, correction: np.ndarray | None = None) -> _Solved:
+        """The equilibria at rack positions s_nominal (n,), Newton from the start poses
+        (start_poses) plus ``correction`` (n, 4)."""
         y = planes.position_mm
         ordered = bool(np.all(np.isfinite(y)) and np.all(np.diff(y) > 0))
         inside = ordered & (s_nominal >= y[0]) & (s_nominal <= y[-1])
         reference = y.size // 2
         start = start_poses(self, planes, flanks, rack, np.where(inside, s_nominal, y[reference]),
                             reference, drive)
+        analytical_start = start
+        if correction is not None:
+            start = start + correction
         contacts = contact_set(planes, flanks, start, reference, self.flank_stiffness_N_per_mm)
         usable = inside & _reach_is_measured(planes, flanks, start[:, S])
         free = FREE[drive]
+        make = self._kernel_evaluate if self.kernel == "numba" else self._numpy_evaluate
+        return self._solved(flanks, contacts, start, analytical_start, usable, drive,
+                            make(flanks, contacts, start, free))
+
+    def _kernel_evaluate(self, flanks: PinionFlanks, contacts, start: np.ndarray, free: tuple):
+        """Newton's evaluate(q, rows) by the compiled kernel.balance_kernel."""
+        yoke = self.product.yoke
+        g = geometry(flanks)
+        xi, wi = legendre(self.nodes)
+        free_index = np.array(free, dtype=np.int64)
+        row = contacts.row.astype(np.int64)
+
+        def evaluate(q, rows):
+            # Converged positions leave the batch: the kernel skips the flanks of positions
+            # without a slot.
+            slot = np.full(start.shape[0], -1, dtype=np.int64)
+            slot[rows] = np.arange(rows.size)
+            pose = start[rows].copy()
+            pose[:, free] = q
+            return balance_kernel(g, row, contacts.normal_x, contacts.normal_y, contacts.normal_z,
+                                  contacts.offset, contacts.chi_offset, contacts.side, contacts.stiffness,
+                                  slot, pose, free_index, float(self.exponent), xi, wi, yoke.preload_N,
+                                  yoke.spring_rate_N_per_mm)
+
+        return evaluate
+
+    def _numpy_evaluate(self, flanks: PinionFlanks, contacts, start: np.ndarray, free: tuple):
+        """Newton's evaluate(q, rows) by equilibrium.contact_state and balance (the reference)."""
         yoke = self.product.yoke
         subset = {"rows": None, "contacts": contacts}
 
@@ -193,6 +325,13 @@ class MultibodyModel:
                                          yoke.spring_rate_N_per_mm)
             return residual, jacobian, self._potential(state, pose)
 
+        return evaluate
+
+    def _solved(self, flanks: PinionFlanks, contacts, start, analytical_start, usable, drive: str,
+                evaluate) -> _Solved:
+        """Newton from ``start`` with ``evaluate``; the state at the solution by the numpy path."""
+        free = FREE[drive]
+        yoke = self.product.yoke
         moment_scale = yoke.preload_N * flanks.pitch_radius_mm
         scale = np.array([yoke.preload_N, moment_scale, moment_scale, yoke.preload_N])[list(free)]
         solved = newton(evaluate, start[:, free], scale, _STEP_CAP[list(free)],
@@ -206,8 +345,8 @@ class MultibodyModel:
         if driven == THETA:
             load = load / flanks.pitch_radius_mm
         energy = self._potential(state, pose)
-        return (pose, flank_forces(contacts, state, pose.shape[0], flanks.teeth), load, energy,
-                solved.residual, solved.iterations, solved.converged & usable)
+        return _Solved(pose, flank_forces(contacts, state, pose.shape[0], flanks.teeth), load, energy,
+                       solved.residual, solved.iterations, solved.converged & usable, analytical_start)
 
     def _potential(self, state, pose: np.ndarray) -> np.ndarray:
         """U at poses (n, 4), N·mm: ∫ K δ^a dδ = f δ / (a + 1) per node, and the spring's
