@@ -149,6 +149,13 @@ def main() -> None:
               f"converged {run.converged.mean():.0%}")
     cpu, _ = best_time(lambda: model.predict(rack, kin), args.repeat)
 
+    pinion = Kinematics.pinion_drive(product, stroke_mm=75.0)
+    print(f"one pinion-drive run ({pinion.time_s.size} samples, each its own position), CPU s:")
+    for label in (next(iter(SOLVERS)), list(SOLVERS)[-1]):
+        m = MultibodyModel(product, **SOLVERS[label])
+        tp, _ = best_time(lambda: m.predict(rack, pinion, drive="pinion_drive"), max(1, args.repeat // 2))
+        print(f"  {label}: {tp:.3f} s")
+
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": os.pathsep.join(
             [str(Path(__file__).parents[1]), str(Path(__file__).parent), os.environ.get("PYTHONPATH", "")])}

@@ -12,8 +12,9 @@ involute and its tangency are pinion_surface's own functions compiled; the numpy
 stays the reference (tests/physics/test_multibody_solver.py holds the two together) and
 computes the forces per flank and the drive load once a run.
 
-Compiled on first use with ``cache=True``: a new process pays numba's compile once per
-machine (about 3 s), then loads it from the cache (``docs/models.md``, "Cost").
+Compiled on first use with ``cache=True``: the first process on a machine pays numba's
+compile (its first run 4.2 s CPU with the imports), every later one loads it from the
+cache (1.3 s; docs/models.md, "Cost").
 """
 
 from __future__ import annotations
