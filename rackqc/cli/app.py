@@ -16,6 +16,7 @@ from typing import Optional
 import typer
 
 from rackqc.cli.console import print_summary, say
+from rackqc.cli.errors import Mistake, require_store
 from rackqc.cli.options import DaskOpt, DataOpt, DbOpt, progress
 
 app = typer.Typer(help="Predict, check and understand the quality of rack-and-pinion steering gears.",
@@ -99,11 +100,11 @@ def export(serial: str = typer.Argument(..., help="Gear set serial."),
     """Write SERIAL's measured and predicted channels, CSV and Parquet per bench run; exit 2 for an unknown serial."""
     from rackqc.read.export import UnknownGearSet, run_export
 
+    require_store(data, db)
     try:
         paths = run_export(serial, out, data, db)
-    except UnknownGearSet as exc:
-        say(str(exc), style="red")
-        raise typer.Exit(2)
+    except UnknownGearSet:
+        raise unknown_serial(serial) from None
     say(f"wrote {len(paths)} files to {out}")
 
 
@@ -111,13 +112,42 @@ def export(serial: str = typer.Argument(..., help="Gear set serial."),
 def sample_data(out: Path = typer.Argument(..., help="Folder to write OUT/inbox and OUT/truth.json into."),
                 sets: int = typer.Option(40, "--sets", min=1, help="Number of gear sets."),
                 seed: int = typer.Option(1, "--seed"),
-                hidden: str = typer.Option("", "--hidden", help="Hidden effects, comma-separated.")) -> None:
-    """Write a synthetic plant in the plant's real formats, with optional hidden effects."""
+                hidden: str = typer.Option("", "--hidden", help="Hidden effects, comma-separated "
+                                                                "(rackqc effects list names them)."),
+                overwrite: bool = typer.Option(False, "--overwrite",
+                                               help="Replace OUT/inbox and OUT/truth.json if they exist.")) -> None:
+    """Write a synthetic plant in the plant's real formats, with optional hidden effects;
+    exit 2 for an unknown effect or an OUT/inbox that is not empty (without --overwrite)."""
     from rackqc.sample_data.plant import generate_plant
 
-    names = [h.strip() for h in hidden.split(",") if h.strip()]
-    generate_plant(out, n_sets=sets, seed=seed, hidden=names)
-    say(f"wrote {sets} gear sets to {out / 'inbox'} (truth in {out / 'truth.json'})")
+    names = known_effects(hidden, "--hidden")
+    inbox = out / "inbox"
+    if not overwrite and inbox.is_dir() and any(inbox.iterdir()):
+        raise Mistake(f"{inbox} already holds files", "pass --overwrite to replace them, or another folder")
+    generate_plant(out, n_sets=sets, seed=seed, hidden=names, overwrite=overwrite)
+    say(f"wrote {sets} gear sets to {inbox} (truth in {out / 'truth.json'})")
+
+
+def unknown_serial(serial: str) -> Mistake:
+    return Mistake(f"gear set '{serial}' is not in the store", "rackqc list shows the store's gear sets and racks "
+                                                           "(rackqc list --help for filters)")
+
+
+def known_effects(text: str, option: str) -> list[str]:
+    """The comma-separated effect names of ``option``; an unknown one is a :class:`Mistake` naming
+    the closest registered name."""
+    import difflib
+
+    from rackqc.effects.registry import available_effects
+
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    registered = sorted(available_effects()) if names else []
+    for name in names:
+        if name not in registered:
+            close = difflib.get_close_matches(name, registered, n=1)
+            raise Mistake(f"{option}: no effect named '{name}'" + (f"; did you mean '{close[0]}'?" if close else ""),
+                          f"use one of {', '.join(registered)} (rackqc effects list)")
+    return names
 
 
 effects_app = typer.Typer(help="The effects diagnosis can fit: built-ins and plug-ins.", no_args_is_help=True)
@@ -130,13 +160,15 @@ def effects_list(plugins: Optional[list[Path]] = PluginsOpt) -> None:
     """Every effect: name, source, channels, parameters with units and bounds, physics; a broken plug-in warns."""
     import warnings
 
+    from rackqc.cli.errors import show_warning
     from rackqc.cli.reports import run_effects_list
 
+    # Recorded, not only shown: the registry warns once per plug-in and process, and this list must say it.
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         run_effects_list(plugins)
     for w in caught:
-        say(str(w.message), "warning", "yellow")
+        show_warning(w.message)
 
 
 class BaselineChoice(str, Enum):
@@ -162,8 +194,8 @@ def diagnose_cmd(serial: Optional[str] = typer.Option(None, "--serial", help="Ge
     from rackqc.read.gearset import NotInStore
 
     if all_sets == bool(serial):
-        say("give either --serial S or --all", style="red")
-        raise typer.Exit(2)
+        raise Mistake("give either --serial S or --all", "rackqc list names the gear sets of the store")
+    require_store(data, db)
     if all_sets:
         with _cluster_errors():
             run_diagnose_all(data, db, model.value, None if by == "none" else by, as_json, plugins, progress,
@@ -171,9 +203,8 @@ def diagnose_cmd(serial: Optional[str] = typer.Option(None, "--serial", help="Ge
         return
     try:
         run_diagnose(serial, data, db, model.value, as_json, plugins)
-    except NotInStore as exc:
-        say(str(exc), style="red")
-        raise typer.Exit(2)
+    except NotInStore:
+        raise unknown_serial(serial) from None
 
 
 @app.command("models")
@@ -182,6 +213,7 @@ def models_cmd(as_json: bool = typer.Option(False, "--json", help="JSON records 
     """Every model version with its population error: median and mean per-run RMS per channel, ok/error rows."""
     from rackqc.cli.reports import run_models
 
+    require_store(data, db)
     run_models(data, db, as_json)
 
 
@@ -229,5 +261,9 @@ add_registered_commands()
 
 
 def main() -> None:
-    """The console entry point."""
-    app()
+    """The console entry point: everyday mistakes end in a cause and a fix (rackqc.cli.errors)."""
+    import sys
+
+    from rackqc.cli.errors import run
+
+    sys.exit(run(app))

@@ -7,8 +7,22 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from rackqc.cli.console import err
 
-DataOpt = typer.Option(None, "--data", envvar="RACKQC_DATA", help="Data folder (SQLite file, Parquet, archive).")
-DbOpt = typer.Option(None, "--db", envvar="RACKQC_DB", help="SQLAlchemy URL of the store (default: SQLite in --data).")
+#: The --data and --db this command was given, so that a message about the store can name it
+#: (rackqc.cli.errors); filled by the options' callbacks as Click parses them.
+given: dict[str, object] = {}
+
+
+def _remember(name: str):
+    def callback(value):
+        given[name] = value
+        return value
+    return callback
+
+
+DataOpt = typer.Option(None, "--data", envvar="RACKQC_DATA", callback=_remember("data"),
+                       help="Data folder (SQLite file, Parquet, archive).")
+DbOpt = typer.Option(None, "--db", envvar="RACKQC_DB", callback=_remember("db"),
+                     help="SQLAlchemy URL of the store (default: SQLite in --data).")
 DaskOpt = typer.Option(None, "--dask", envvar="RACKQC_DASK",
                        help="Run on a Dask cluster: the scheduler's address (tcp://host:8786), or local for a "
                             "LocalCluster of --workers processes; its workers must see the same --data and --db.")

@@ -31,6 +31,7 @@ def serve(host: str = typer.Option("127.0.0.1", "--host",
     from rackqc.dashboard.app import serve as serve_dashboard
     from rackqc.dashboard.auth import AuthRequired, auth_from
 
+    _port_free(host, port)
     try:
         serve_dashboard(data=data, host=host, port=port, db=db, auth=auth_from(auth_file, proxy_header))
     except (AuthRequired, ValueError) as exc:
@@ -44,9 +45,21 @@ def demo(data: Optional[Path] = typer.Option(Path("rackqc-data"), "--data", help
     """The committed sample plant, end to end: ingest, models, then the dashboard on 127.0.0.1."""
     from rackqc.cli.demo import run_demo
 
+    if serve:                 # before the night, not after a minute of it
+        _port_free("127.0.0.1", port)
     code = run_demo(data, progress=progress, on_summary=print_summary)
     if serve:
         from rackqc.dashboard.app import serve as serve_dashboard
 
         serve_dashboard(data=data, host="127.0.0.1", port=port)
     raise typer.Exit(code)
+
+
+def _port_free(host: str, port: int) -> None:
+    """Stop with a cause and a fix (exit 2) if another program listens on the port: the dashboard
+    must not announce an address that someone else's server answers."""
+    from rackqc.cli.errors import port_in_use
+
+    mistake = port_in_use(host, port)
+    if mistake:
+        raise mistake
