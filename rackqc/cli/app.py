@@ -217,6 +217,55 @@ def models_cmd(as_json: bool = typer.Option(False, "--json", help="JSON records 
     run_models(data, db, as_json)
 
 
+class ListChoice(str, Enum):
+    gear_sets = "gear-sets"
+    racks = "racks"
+    days = "days"
+
+
+class VerdictChoice(str, Enum):
+    """rackqc.read.queries.VERDICTS."""
+
+    passed = "pass"
+    failed = "fail"
+    unknown = "unknown"
+
+
+@app.command("list")
+def list_cmd(what: ListChoice = typer.Argument(ListChoice.gear_sets, help="gear-sets, racks or days."),
+             day: Optional[str] = typer.Option(None, "--day", help="Bench day YYYY-MM-DD (or FROM..TO)."),
+             station: Optional[str] = typer.Option(None, "--station", help="Bench station, e.g. EOL-3."),
+             verdict: Optional[VerdictChoice] = typer.Option(None, "--verdict",
+                                                             help="gear-sets: measured verdict of the stored flags."),
+             serial: str = typer.Option("", "--serial", help="Serial contains this text."),
+             limit: int = typer.Option(50, "--limit", min=1, help="At most this many rows."),
+             as_json: bool = typer.Option(False, "--json", help="JSON records on stdout."),
+             data: Optional[Path] = DataOpt, db: Optional[str] = DbOpt) -> None:
+    """The gear sets (newest tested first), racks or bench days in the store, to find a serial to look at;
+    exit 2 for a day that is not a date."""
+    from rackqc.cli.reports import run_list
+    from rackqc.read.queries import Filters
+
+    first, last = _days(day)
+    require_store(data, db)
+    run_list(what.value, data, db, Filters(serial_contains=serial, day_from=first, day_to=last, station=station),
+             verdict.value if verdict else None, limit, as_json)
+
+
+def _days(text: str | None):
+    """``--day`` as (first, last) dates: one day, or FROM..TO with either end left open."""
+    from datetime import date
+
+    if not text:
+        return None, None
+    first, sep, last = text.partition("..")
+    try:
+        days = [date.fromisoformat(d) if d else None for d in ((first, last) if sep else (first, first))]
+    except ValueError:
+        raise Mistake(f"--day: '{text}' is not a date", "give YYYY-MM-DD, or FROM..TO (e.g. 2026-11-30..2026-12-02)")
+    return days[0], days[1]
+
+
 def _cluster_errors():
     """A Dask cluster that cannot be reached ends the command with its message and exit 1."""
     from rackqc.pipeline.parallel import ClusterUnavailable

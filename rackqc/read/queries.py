@@ -427,3 +427,87 @@ def _as_date(value) -> date:
         return value
     return date.fromisoformat(str(value)[:10])
 
+
+
+# --- listings (rackqc list) -------------------------------------------------------------------
+
+#: What ``rackqc list`` may narrow gear sets to by their measured verdict (docs/queries.md, "Verdict").
+VERDICTS = ("pass", "fail", "unknown")
+
+
+def _verdict(rack_serial):
+    """The measured verdict of the rack's stored flags (fail if any check fails, unknown if any is
+    unknown, else pass; NULL before the quality stage judged it), as the gear_set_summary view says."""
+    fl = m.QualityFlag
+    n_status = lambda status: func.sum(case((fl.status == status, 1), else_=0))   # noqa: E731
+    return (select(case((func.count() == 0, None), (n_status("fail") > 0, "fail"),
+                        (n_status("unknown") > 0, "unknown"), else_="pass"))
+            .where(fl.rack_serial == rack_serial, fl.source == "measured").scalar_subquery())
+
+
+#: The columns of :func:`gear_set_list`, in the order ``rackqc list`` shows them.
+GEAR_SET_LIST_COLUMNS = ("serial", "rack_serial", "product", "station", "tested_at", "yoke_pp_um", "verdict")
+
+
+def gear_set_list(conn: Connection, filters: Filters = Filters(), verdict: str | None = None,
+                  limit: int = 50) -> tuple[pd.DataFrame, int]:
+    """The latest tested gear sets of the selection (at most ``limit``, latest first; untested
+    ones last) with their measured verdict, and how many gear sets match."""
+    pop = Population.build()
+    cols = pop.columns()
+    judged = _verdict(m.GearSet.rack_serial)
+    where = [*filters.where(pop), *([judged == verdict] if verdict else [])]
+    picked = {name: cols[name] for name in GEAR_SET_LIST_COLUMNS if name != "verdict"}
+    stmt = (pop.select_from(*(c.label(n) for n, c in picked.items()), judged.label("verdict"), pinion=False)
+            .where(*where).order_by(pop.rack.started_at.desc().nulls_last(), m.GearSet.serial).limit(limit))
+    rows = pd.DataFrame(conn.execute(stmt).mappings().all(), columns=list(GEAR_SET_LIST_COLUMNS))
+    total = int(conn.execute(pop.select_from(func.count(), pinion=False).where(*where)).scalar_one())
+    return rows, total
+
+
+#: The columns of :func:`rack_list`.
+RACK_LIST_COLUMNS = ("rack_serial", "product", "reports", "measured_at", "iso_class", "gear_set")
+
+
+def rack_list(conn: Connection, filters: Filters = Filters(), limit: int = 50) -> tuple[pd.DataFrame, int]:
+    """The latest measured racks (at most ``limit``): CMM reports, the latest one's time and stored
+    ISO 1328-1 overall class (12: worse than 11), the gear set it went into; and how many racks match.
+    ``filters`` other than the serial narrow to racks of bench-tested gear sets, as elsewhere."""
+    r, rep = m.Rack, m.CmmReport
+    latest = (select(rep.rack_serial, func.count().label("reports"), func.max(rep.id).label("report_id"),
+                     func.max(rep.measured_at).label("measured_at")).group_by(rep.rack_serial).subquery())
+    where = [] if filters.serial_only else [r.serial.in_(_filtered_racks(Population.build(), filters))]
+    if filters.serial_contains:
+        where.append(r.serial.icontains(filters.serial_contains, autoescape=True))
+    klass = (select(m.RackQuality.overall_class).where(m.RackQuality.cmm_report_id == latest.c.report_id)
+             .scalar_subquery())
+    gear_set = select(func.max(m.GearSet.serial)).where(m.GearSet.rack_serial == r.serial).scalar_subquery()
+    stmt = (select(r.serial.label("rack_serial"), r.product_id.label("product"),
+                   func.coalesce(latest.c.reports, 0).label("reports"), latest.c.measured_at,
+                   klass.label("iso_class"), gear_set.label("gear_set"))
+            .outerjoin(latest, latest.c.rack_serial == r.serial).where(*where)
+            .order_by(latest.c.measured_at.desc().nulls_last(), r.serial).limit(limit))
+    rows = pd.DataFrame(conn.execute(stmt).mappings().all(), columns=list(RACK_LIST_COLUMNS))
+    total = int(conn.execute(select(func.count()).select_from(r).where(*where)).scalar_one())
+    return rows, total
+
+
+#: The columns of :func:`day_list`.
+DAY_LIST_COLUMNS = ("day", "gear_sets", "stations", "pass", "fail", "unknown")
+
+
+def day_list(conn: Connection, filters: Filters = Filters(), limit: int = 60) -> pd.DataFrame:
+    """Per bench day of the judged gear sets (latest first, at most ``limit`` days): gear sets
+    tested, stations, and gear sets per measured verdict (the quality stage's tables)."""
+    g = m.GearSetQuality
+    if not has_quality(conn):
+        return pd.DataFrame(columns=list(DAY_LIST_COLUMNS))
+    judged = select(g.tested_on, g.station, _verdict(g.rack_serial).label("verdict")).where(
+        g.gear_set_serial.is_not(None), *_judged(filters)).subquery()
+    n = lambda v: func.sum(case((judged.c.verdict == v, 1), else_=0)).label(v)   # noqa: E731
+    stmt = (select(judged.c.tested_on.label("day"), func.count().label("gear_sets"),
+                   func.count(judged.c.station.distinct()).label("stations"), *(n(v) for v in VERDICTS))
+            .group_by(judged.c.tested_on).order_by(judged.c.tested_on.desc()).limit(limit))
+    rows = pd.DataFrame(conn.execute(stmt).mappings().all(), columns=list(DAY_LIST_COLUMNS))
+    rows["day"] = [_as_date(d) for d in rows["day"]]
+    return rows
