@@ -11,12 +11,14 @@ from __future__ import annotations
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING
 
-from alembic import command
-from alembic.config import Config
 from sqlalchemy import Connection, Engine, text
 
 from rackqc.db.models import Base
+
+if TYPE_CHECKING:     # Alembic itself is imported on use: a read-only command never migrates (0.2 s)
+    from alembic.config import Config
 
 ALEMBIC_INI = Path(__file__).with_name("alembic.ini")
 
@@ -34,6 +36,8 @@ _PG_LOCK_KEY = 0x7261636B7163  # b"rackqc"
 
 def alembic_config(connection: Connection | None = None) -> Config:
     """Alembic configuration; with ``connection``, env.py migrates that connection."""
+    from alembic.config import Config
+
     config = Config(str(ALEMBIC_INI))
     config.attributes["connection"] = connection
     return config
@@ -41,6 +45,8 @@ def alembic_config(connection: Connection | None = None) -> Config:
 
 def upgrade(engine: Engine, revision: str = "head") -> None:
     """Migrate the database to ``revision``; a no-op when it is there already."""
+    from alembic import command
+
     with engine.connect() as connection, migration_transaction(connection):
         command.upgrade(alembic_config(connection), revision)
 

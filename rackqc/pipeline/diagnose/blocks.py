@@ -14,7 +14,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.stats import chi2 as chi_square
+# chdtri(df, p): the chi-square value exceeded with probability p (scipy.stats.chi2.isf(p, df)),
+# from scipy.special: scipy.stats costs a command 0.3 s of imports.
+from scipy.special import chdtri
 
 from rackqc.pipeline.diagnose.linalg import scaled_rank
 from rackqc.pipeline.diagnose.noise import deviance
@@ -40,4 +42,4 @@ def passes_bic(gain: float, q: int, n: int, threshold: float) -> bool:
 
 def passes_test(gain: float, q: int, alpha: float) -> bool:
     """The statistic beyond the (1 − alpha) point of χ²_q."""
-    return q > 0 and gain > chi_square.isf(alpha, q)
+    return q > 0 and gain > chdtri(q, alpha)

@@ -36,7 +36,9 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.stats import chi2 as chi_square
+# chdtri(df, p): the chi-square value exceeded with probability p (scipy.stats.chi2.isf(p, df)),
+# from scipy.special: scipy.stats costs a command 0.3 s of imports.
+from scipy.special import chdtri
 
 from rackqc.pipeline.diagnose.confirm import profiled_criterion
 from rackqc.pipeline.diagnose.fit import ModelFit, TermFit, fit_model
@@ -210,7 +212,7 @@ def plausibility_problems(problem: Problem, name: str, fit: TermFit) -> list[str
         cov = fit.cov[np.ix_(amps, amps)]
         df = scaled_rank(cov)
         wald = float(a @ pseudo_inverse(cov) @ a) if df else (math.inf if np.any(a) else 0.0)
-        critical = float(chi_square.isf(AMPLITUDE_ALPHA, max(df, 1)))
+        critical = float(chdtri(max(df, 1), AMPLITUDE_ALPHA))
         if not wald > critical:
             out.append(f"amplitude not significant (Wald χ² = {wald:.3g} ≤ {critical:.3g}, {df} dof)")
     return out
