@@ -8,14 +8,15 @@
    for 250 days by default (``--sets``), written straight into SQLite by the dashboard
    benchmark's ``large_store`` (two bench runs, a rack and a CMM report each; the last
    night's gear sets with the CMM values and series of the committed demo plant). S is
-   one of that night's gear sets. Limit 2 s. The same process's time is then split in
-   one fresh process: the interpreter and the imports, the queries that pick the gear
-   set (its runs, its CMM report and values, stored predictions), the diagnosis (the
-   analytical baseline and the effect fits), and the printing (what is left of the
-   command's wall time).
+   one of that night's gear sets. Limit 2 s. Where the time goes is then measured part
+   by part in one more fresh process: the interpreter (``python -c pass``), the imports,
+   the queries that pick the gear set (its runs, its CMM report and values, stored
+   predictions) and the diagnosis (the analytical baseline and the effect fits); what
+   the command takes beyond them is argument parsing and printing.
 
-Printed as ratios to the limits (< 1 passes), with the load average before and after:
-the wall times measure whatever else shares the cores.
+Printed as ratios to the limits (< 1 passes), wall and CPU time (user + system), with the
+load average before and after: the wall times measure whatever else shares the cores, the
+CPU times much less so.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -56,27 +58,27 @@ print(json.dumps({"imports": t1 - t0, "query": t2 - t1, "diagnosis": t3 - t2}))
 """
 
 
-def wall(*args: str, repeat: int) -> float:
-    """Best wall time (s) of ``python -m rackqc.cli ARGS`` over ``repeat`` fresh processes."""
-    best = float("inf")
+def timed(argv: list[str], repeat: int) -> tuple[float, float]:
+    """Best wall time and best CPU time (user + system, s) of ``argv`` over ``repeat`` fresh processes.
+
+    CPU time is what a busy machine does not inflate: on an idle one a command's start, one
+    process on one core, takes about its CPU time in wall time too."""
+    best_wall = best_cpu = float("inf")
     for _ in range(repeat):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         t0 = time.perf_counter()
-        done = subprocess.run([sys.executable, "-m", "rackqc.cli", *args], capture_output=True, text=True,
-                              env=_env())
-        best = min(best, time.perf_counter() - t0)
+        done = subprocess.run(argv, capture_output=True, text=True, env=_env())
+        best_wall = min(best_wall, time.perf_counter() - t0)
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        best_cpu = min(best_cpu, after.ru_utime - before.ru_utime + after.ru_stime - before.ru_stime)
         if done.returncode != 0:
-            raise SystemExit(f"rackqc {' '.join(args)} failed ({done.returncode}):\n{done.stderr}")
-    return best
+            raise SystemExit(f"{' '.join(argv)} failed ({done.returncode}):\n{done.stderr}")
+    return best_wall, best_cpu
 
 
-def interpreter(repeat: int) -> float:
-    """Best wall time (s) of a bare ``python -c pass``: the part of every command no code of ours can cut."""
-    best = float("inf")
-    for _ in range(repeat):
-        t0 = time.perf_counter()
-        subprocess.run([sys.executable, "-c", "pass"], check=True)
-        best = min(best, time.perf_counter() - t0)
-    return best
+def rackqc(*args: str, repeat: int) -> tuple[float, float]:
+    """:func:`timed` of ``python -m rackqc.cli ARGS``."""
+    return timed([sys.executable, "-m", "rackqc.cli", *args], repeat)
 
 
 def _env() -> dict:
@@ -95,14 +97,16 @@ def main() -> None:
     args = parser.parse_args()
     print(f"load average before: {load():.2f}")
 
-    bare = interpreter(args.repeat)
-    print(f"python -c pass: {bare:.3f} s")
-    helps = {" ".join(("rackqc", *c, "--help")): wall(*c, "--help", repeat=args.repeat) for c in COMMANDS}
-    for name, seconds in helps.items():
-        print(f"  {name:32s} {seconds:.3f} s   ratio to {HELP_LIMIT_S:g} s: {seconds / HELP_LIMIT_S:.2f}")
-    worst = max(helps.values())
-    print(f"--help: worst {worst:.3f} s, ratio {worst / HELP_LIMIT_S:.2f} "
-          f"-> {'within' if worst <= HELP_LIMIT_S else 'OVER'} the limit")
+    bare_wall, bare_cpu = timed([sys.executable, "-c", "pass"], args.repeat)
+    print(f"python -c pass: wall {bare_wall:.3f} s, CPU {bare_cpu:.3f} s")
+    helps = {" ".join(("rackqc", *c, "--help")): rackqc(*c, "--help", repeat=args.repeat) for c in COMMANDS}
+    for name, (w, c) in helps.items():
+        print(f"  {name:32s} wall {w:.3f} s  CPU {c:.3f} s   ratio to {HELP_LIMIT_S:g} s: "
+              f"wall {w / HELP_LIMIT_S:.2f}, CPU {c / HELP_LIMIT_S:.2f}")
+    worst_wall, worst_cpu = (max(t[i] for t in helps.values()) for i in (0, 1))
+    print(f"--help: worst wall {worst_wall:.3f} s (ratio {worst_wall / HELP_LIMIT_S:.2f}), worst CPU "
+          f"{worst_cpu:.3f} s (ratio {worst_cpu / HELP_LIMIT_S:.2f}) -> "
+          f"{'within' if worst_wall <= HELP_LIMIT_S else 'OVER'} the limit in wall time")
 
     from rackqc.cli.demo import run_demo
 
@@ -118,16 +122,20 @@ def main() -> None:
         finally:
             os.chdir(cwd)
         serial = f"GS-{args.sets - 1:07d}"
-        total = wall("diagnose", "--serial", serial, "--data", str(data), repeat=args.repeat)
+        total, total_cpu = rackqc("diagnose", "--serial", serial, "--data", str(data), repeat=args.repeat)
         shares = json.loads(subprocess.run([sys.executable, "-c", _SHARES, str(data), serial], check=True,
                                            capture_output=True, text=True, env=_env()).stdout)
-    printing = max(total - bare - sum(shares.values()), 0.0)
-    print(f"rackqc diagnose --serial {serial} on {args.sets} gear sets: {total:.3f} s, "
-          f"ratio to {DIAGNOSE_LIMIT_S:g} s: {total / DIAGNOSE_LIMIT_S:.2f} "
-          f"-> {'within' if total <= DIAGNOSE_LIMIT_S else 'OVER'} the limit")
-    for part, seconds in (("interpreter", bare), ("imports", shares["imports"]), ("query", shares["query"]),
-                          ("diagnosis", shares["diagnosis"]), ("printing and the rest", printing)):
-        print(f"  {part:22s} {seconds:.3f} s  {100 * seconds / total:5.1f} %")
+    print(f"rackqc diagnose --serial {serial} on {args.sets} gear sets: wall {total:.3f} s, CPU {total_cpu:.3f} s; "
+          f"ratio to {DIAGNOSE_LIMIT_S:g} s: wall {total / DIAGNOSE_LIMIT_S:.2f}, CPU {total_cpu / DIAGNOSE_LIMIT_S:.2f} "
+          f"-> {'within' if total <= DIAGNOSE_LIMIT_S else 'OVER'} the limit in wall time")
+    # The shares are wall times of one other process, so they are scaled to add up to its total.
+    measured = bare_wall + sum(shares.values())
+    print(f"  shares of one process ({measured:.3f} s wall, measured part by part):")
+    for part, seconds in (("interpreter", bare_wall), ("imports", shares["imports"]), ("query", shares["query"]),
+                          ("diagnosis", shares["diagnosis"])):
+        print(f"  {part:12s} {seconds:.3f} s  {100 * seconds / measured:5.1f} %")
+    print(f"  (the command's wall time beyond these parts, printing and argument parsing: "
+          f"{max(total - measured, 0.0):.3f} s)")
     print(f"load average after: {load():.2f}")
 
 

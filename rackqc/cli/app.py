@@ -16,7 +16,7 @@ from typing import Optional
 import typer
 
 from rackqc.cli.console import print_summary, say
-from rackqc.cli.errors import Mistake, require_store
+from rackqc.cli.errors import Mistake, require_store, tell_plainly
 from rackqc.cli.options import DaskOpt, DataOpt, DbOpt, progress
 
 app = typer.Typer(help="Predict, check and understand the quality of rack-and-pinion steering gears.",
@@ -270,24 +270,25 @@ def _cluster_errors():
     """A Dask cluster that cannot be reached ends the command with its message and exit 1."""
     from rackqc.pipeline.parallel import ClusterUnavailable
 
-    return _ending(ClusterUnavailable, 1)
+    return _ending(ClusterUnavailable, 1, "check --dask (or RACKQC_DASK): the scheduler's tcp://host:8786, "
+                                          "or local; leave it out to run here")
 
 
 def _storage_errors():
     """A full disk or a read-only store ends the command with its message and exit 5 (rackqc.pipeline.faults)."""
     from rackqc.pipeline.faults import EXIT_STORAGE, StorageFault
 
-    return _ending(StorageFault, EXIT_STORAGE)
+    return _ending(StorageFault, EXIT_STORAGE, "free space on the disk, or make the data folder and the database "
+                                               "writable for this user, then run the command again")
 
 
 @contextmanager
-def _ending(errors: type[Exception], code: int):
-    """``errors`` end the command with their message in red and exit status ``code``, no traceback."""
+def _ending(errors: type[Exception], code: int, fix: str):
+    """``errors`` end the command with their message, ``fix`` and exit status ``code``, no traceback."""
     try:
         yield
     except errors as exc:
-        say(str(exc), style="red")
-        raise typer.Exit(code)
+        raise Mistake(str(exc), fix, code) from exc
 
 
 def add_registered_commands(target: typer.Typer = app) -> list[str]:
@@ -307,6 +308,7 @@ def add_registered_commands(target: typer.Typer = app) -> list[str]:
 
 
 add_registered_commands()
+tell_plainly(app)
 
 
 def main() -> None:

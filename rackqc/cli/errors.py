@@ -14,6 +14,7 @@ folder, busy port, bad plug-in file), 3 files quarantined, 4 predictions failed,
 from __future__ import annotations
 
 import errno
+import functools
 import warnings
 from pathlib import Path
 
@@ -46,6 +47,28 @@ class Mistake(ClickException):
 
     def format_message(self) -> str:
         return "\n".join(filter(None, (self.cause, self.fix)))
+
+
+def plainly(command):
+    """``command`` with its :class:`Mistake` told plainly (cause, fix) and ended with its exit status,
+    also when the Typer app is called without :func:`run` (Typer's test runner would box it)."""
+    @functools.wraps(command)
+    def plain_command(*args, **kwargs):
+        try:
+            return command(*args, **kwargs)
+        except Mistake as exc:
+            _tell(exc)
+            raise typer.Exit(exc.code) from None
+    return plain_command
+
+
+def tell_plainly(app) -> None:
+    """Wrap every command of ``app`` and of its sub-apps with :func:`plainly` (once each)."""
+    for info in app.registered_commands:
+        if info.callback is not None and not hasattr(info.callback, "__wrapped__"):
+            info.callback = plainly(info.callback)
+    for group in app.registered_groups:
+        tell_plainly(group.typer_instance)
 
 
 def run(app, args: list[str] | None = None, prog_name: str = "rackqc") -> int:
@@ -132,19 +155,24 @@ def require_store(data, db) -> None:
 
 
 def port_in_use(host: str, port: int) -> Mistake | None:
-    """A :class:`Mistake` if another program listens on ``host:port`` (checked before a server starts,
-    so that nothing claims to serve on someone else's port)."""
+    """A :class:`Mistake` if the server could not listen on ``host:port``: another program listens
+    there, or the address is not one of this machine. Checked before a server starts, so that
+    nothing claims to serve on someone else's port."""
     import socket
 
-    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as probe:
-        probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)     # as waitress binds
-        try:
+    try:
+        family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
+        with socket.socket(family) as probe:
+            probe.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)     # as waitress binds
             probe.bind((host, port))
-        except OSError as exc:
-            if exc.errno != errno.EADDRINUSE:
-                raise
+    except OverflowError:
+        return Mistake(f"port {port} is not a TCP port", "pass --port between 1024 and 65535, e.g. --port 8050")
+    except OSError as exc:
+        if exc.errno == errno.EADDRINUSE:
             return Mistake(f"port {port} on {host} is taken by another program",
                            f"pass another port, e.g. --port {port + 1}, or stop the program that listens on it")
+        return Mistake(f"cannot listen on {host}:{port} ({exc.strerror or exc})",
+                       "pass --host an address of this machine (127.0.0.1, or 0.0.0.0 for all) and a free --port")
     return None
 
 

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import typer
-from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.progress import (BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn,
+                           TimeRemainingColumn)
 
 from rackqc.cli.console import err
 
@@ -29,5 +30,7 @@ DaskOpt = typer.Option(None, "--dask", envvar="RACKQC_DASK",
 
 
 def progress() -> Progress:
+    """A stage's bar: done of total, time so far and, from the rate so far, the time left (a
+    multibody compute of a day's runs takes minutes)."""
     return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                    TimeElapsedColumn(), console=err, transient=False)
+                    TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(), console=err, transient=False)
