@@ -13,6 +13,8 @@
    the queries that pick the gear set (its runs, its CMM report and values, stored
    predictions) and the diagnosis (the analytical baseline and the effect fits); what
    the command takes beyond them is argument parsing and printing.
+3. ``rackqc list`` (gear sets, those that failed, racks, days) on the same store: timed,
+   no limit set.
 
 Printed as ratios to the limits (< 1 passes), wall and CPU time (user + system), with the
 load average before and after: the wall times measure whatever else shares the cores, the
@@ -123,6 +125,8 @@ def main() -> None:
             os.chdir(cwd)
         serial = f"GS-{args.sets - 1:07d}"
         total, total_cpu = rackqc("diagnose", "--serial", serial, "--data", str(data), repeat=args.repeat)
+        listed = {what: rackqc("list", *what.split(), "--data", str(data), repeat=args.repeat)
+                  for what in ("gear-sets", "gear-sets --verdict fail", "racks", "days")}
         shares = json.loads(subprocess.run([sys.executable, "-c", _SHARES, str(data), serial], check=True,
                                            capture_output=True, text=True, env=_env()).stdout)
     print(f"rackqc diagnose --serial {serial} on {args.sets} gear sets: wall {total:.3f} s, CPU {total_cpu:.3f} s; "
@@ -136,6 +140,8 @@ def main() -> None:
         print(f"  {part:12s} {seconds:.3f} s  {100 * seconds / measured:5.1f} %")
     print(f"  (the command's wall time beyond these parts, printing and argument parsing: "
           f"{max(total - measured, 0.0):.3f} s)")
+    for what, (w, c) in listed.items():
+        print(f"rackqc list {what} on {args.sets} gear sets: wall {w:.3f} s, CPU {c:.3f} s (no limit set)")
     print(f"load average after: {load():.2f}")
 
 
