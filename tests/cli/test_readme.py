@@ -59,3 +59,17 @@ def test_every_cited_section_of_formats_md_exists():
             cited.setdefault(section, path.relative_to(ROOT))
     assert cited, "no citation found: the pattern is wrong"
     assert {s: p for s, p in cited.items() if s not in headings} == {}
+
+
+def test_the_mapping_example_of_formats_md_maps_as_it_says(tmp_path):
+    from rackqc.pipeline.ingest.keymap import KeyMap
+
+    text = (ROOT / "docs" / "formats.md").read_text(encoding="utf-8")
+    example = re.search(r"```toml\n(# rackqc.toml.*?)```", text, re.S).group(1)
+    (tmp_path / "rackqc.toml").write_text(example, encoding="utf-8")
+    keymap = KeyMap.from_toml(tmp_path / "rackqc.toml")
+    assert keymap.resolve("Flankenlinie links 7") == ("HELIX_L_07", "HELIX_L", 7)
+    assert keymap.resolve("Flankenlinie rechts 12") == ("HELIX_R_12", "HELIX_R", 12)
+    assert keymap.resolve("Eingriffswinkel R 3") == ("PRESS_R_03", "PRESS_R", 3)
+    assert keymap.resolve("Teilung 10") == ("PITCH_10", "PITCH", 10)
+    assert keymap.resolve("POS_01") == ("POS_01", "POS", 1) and keymap.resolve("Diameter") is None
