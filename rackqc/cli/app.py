@@ -15,6 +15,7 @@ from typing import Optional
 
 import typer
 
+from rackqc.cli import tolerance as tolerance_command
 from rackqc.cli.console import print_summary, say
 from rackqc.cli.options import DaskOpt, DataOpt, DbOpt, progress
 
@@ -225,6 +226,7 @@ def add_registered_commands(target: typer.Typer = app) -> list[str]:
     return names
 
 
+tolerance_command.register(app)
 add_registered_commands()
 
 

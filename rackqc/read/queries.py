@@ -427,3 +427,45 @@ def _as_date(value) -> date:
         return value
     return date.fromisoformat(str(value)[:10])
 
+
+
+# --- tolerance design (rackqc.design) ------------------------------------------------------------
+
+#: rack_quality class columns a tolerance what-if gates on.
+CLASS_COLUMNS = ("single_pitch_class", "cumulative_pitch_class", "helix_slope_l_class", "helix_slope_r_class",
+                 "profile_slope_l_class", "profile_slope_r_class")
+
+
+def judged_gear_sets(conn: Connection, product_id: str) -> pd.DataFrame:
+    """Every bench-tested gear set of ``product_id`` the quality stage judged: serial, the CMM report it
+    was judged from, its bench day, each check's stored measured status and its rack's stored classes
+    (rack_quality; NaN where unknown). One row per gear set, oldest bench day first."""
+    g, fl, rq = m.GearSetQuality, m.QualityFlag, m.RackQuality
+    columns = ["serial", "rack_serial", "cmm_report_id", "tested_on", *CHECKS, *CLASS_COLUMNS]
+    if not has_quality(conn):
+        return pd.DataFrame(columns=columns)
+    statuses = [func.max(case((fl.check_name == check, fl.status))).label(check) for check in CHECKS]
+    classes = [func.max(getattr(rq, c)).label(c) for c in CLASS_COLUMNS]
+    stmt = (select(g.gear_set_serial, g.rack_serial, g.cmm_report_id, g.tested_on, *statuses, *classes)
+            .join(fl, (fl.rack_serial == g.rack_serial) & (fl.source == "measured"))
+            .outerjoin(rq, rq.cmm_report_id == g.cmm_report_id)
+            .where(g.product_id == product_id, g.tested_on.is_not(None), g.gear_set_serial.is_not(None))
+            .group_by(g.rack_serial, g.gear_set_serial, g.cmm_report_id, g.tested_on)
+            .order_by(g.tested_on, g.gear_set_serial))
+    frame = pd.DataFrame(conn.execute(stmt).all(), columns=columns)
+    frame["tested_on"] = [_as_date(d) for d in frame["tested_on"]]
+    return frame
+
+
+def flag_values(conn: Connection, product_id: str) -> pd.DataFrame:
+    """The stored value of every measured and predicted functional flag of ``product_id``'s bench-tested
+    gear sets: rack serial, check, source, status, value (a peak-to-peak), value_lo/value_hi (a band's
+    min and max magnitude); NULL where the flag is unknown."""
+    g, fl = m.GearSetQuality, m.QualityFlag
+    columns = ["rack_serial", "check_name", "source", "status", "value", "value_lo", "value_hi"]
+    if not has_quality(conn):
+        return pd.DataFrame(columns=columns)
+    stmt = (select(*(getattr(fl, c) for c in columns)).join(g, g.rack_serial == fl.rack_serial)
+            .where(g.product_id == product_id, g.tested_on.is_not(None), fl.check_name != "iso1328_grade")
+            .order_by(fl.rack_serial, fl.check_name, fl.source))
+    return pd.DataFrame(conn.execute(stmt).all(), columns=columns)
