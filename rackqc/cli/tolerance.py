@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Optional
 
 import typer
 from rich.table import Table
@@ -31,11 +30,11 @@ def tolerance(product: str = typer.Option(..., "--product", help="Product id, as
                                            help="Yield the loosest class must reach (its interval's lower end)."),
               samples: int = typer.Option(20_000, "--samples", min=100, help="Monte Carlo racks per class."),
               seed: int = typer.Option(1, "--seed", help="Seed of every Monte Carlo draw."),
-              what_if: Optional[str] = typer.Option(None, "--what-if",
-                                                    help="One characteristic at a class, the rest as the plant "
-                                                         "makes them: helix=6, profile=7 or pitch=5."),
+              what_if: str | None = typer.Option(None, "--what-if",
+                                               help="One characteristic at a class, the rest as the plant "
+                                                    "makes them: helix=6, profile=7 or pitch=5."),
               as_json: bool = typer.Option(False, "--json", help="JSON on stdout (docs/tolerance.md)."),
-              data: Optional[Path] = DataOpt, db: Optional[str] = DbOpt) -> None:
+              data: Path | None = DataOpt, db: str | None = DbOpt) -> None:
     """Predicted yield per ISO 1328-1 class 4..11 and for the plant's own scatter, with Monte Carlo
     intervals; the loosest class reaching --target; which characteristic drives the failures; exit 2
     when the store has no judged gear sets of the product."""

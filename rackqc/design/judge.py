@@ -18,8 +18,8 @@ The checks read whatever channels they are given: the Monte Carlo
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
-from typing import Mapping
 
 import numpy as np
 
@@ -51,7 +51,8 @@ def stroke_slices(kin: Kinematics, rules: RunRules) -> list[slice]:
         on = d == sign
         if on.any():
             lo, hi = s[on].min(), s[on].max()
-            keep = np.flatnonzero(on & (s >= lo + rules.reversal_exclusion_mm) & (s <= hi - rules.reversal_exclusion_mm))
+            margin = rules.reversal_exclusion_mm
+            keep = np.flatnonzero(on & (s >= lo + margin) & (s <= hi - margin))
             if keep.size == 0 or keep[-1] - keep[0] + 1 != keep.size:
                 raise ValueError(f"the cycle's stroke {sign:+d} is not one piece of samples")
             out.append(slice(int(keep[0]), int(keep[-1]) + 1))

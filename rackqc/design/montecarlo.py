@@ -29,19 +29,18 @@ characteristics at once is removed by neither alone.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from rackqc.design import judge, scatter
 from rackqc.domain.kinematics import Kinematics
 from rackqc.domain.product import Product
 from rackqc.physics.analytical import predict_population
 from rackqc.physics.geometry import RackGeometry
 from rackqc.pipeline.quality.judge import NOMINAL_TESTS
-
-from rackqc.design import judge, scatter
 
 #: Racks per block: each block's predicted channels (about 2,000 samples a rack, four channels) stay
 #: near 60 MB, and the progress bar moves every block.
@@ -144,8 +143,11 @@ def _block(product, model, processes, cycles, residual, size, seed_seq, shares_o
     latent = scatter.Latent.draw(model, size, rng)
     out, removed = [], None
     for proc in processes:
-        # Each rack of the block meets the bench through one gear set's residual, the same in every process.
-        rows = None if residual is None else residual[rng.integers(0, len(residual), size)]
+        # Each rack meets the bench through the residual of the gear set whose rack lent it its per-space
+        # scatter (the empirical draw: a bench residual and the CMM error in that rack's values go
+        # together), else of a gear set drawn at random; the same in every process.
+        pick = latent.pick_residual if model.empirical else rng.integers(0, len(residual), size)
+        rows = None if residual is None else residual[pick]
         verdicts = _judge(product, scatter.draw_racks(product, model, latent, proc.scales), cycles, rows)
         out.append(verdicts)
         if proc.label == shares_of:
@@ -165,7 +167,8 @@ def simulate(product: Product, model: scatter.ScatterModel, processes: Sequence[
              seed: int, residual: np.ndarray | None = None, shares_of: str | None = None,
              on_block: Callable[[int], None] | None = None, threads: int = THREADS) -> dict[str, Tally]:
     """``n_racks`` racks of every process, label -> Tally. residual: the plant's bench residual
-    (:func:`rackqc.design.judge.with_residual`; None: the model's verdict alone); ``shares_of``: the
+    (:func:`rackqc.design.judge.with_residual`), one row per fitted rack of ``model`` (its ``rows``),
+    None: the model's verdict alone; ``shares_of``: the
     label whose failure shares are counted. ``seed`` fixes every draw (the blocks' generators are
     spawned from it, so a block's racks do not depend on the threads)."""
     cycles = judge.nominal_cycles(product)

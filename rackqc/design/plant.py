@@ -15,11 +15,10 @@ import numpy as np
 import pandas as pd
 from sqlalchemy import Connection
 
+from rackqc.design.judge import FUNCTIONAL, RESIDUAL_COLUMNS
 from rackqc.domain.product import Product
 from rackqc.physics.geometry import RackGeometry
 from rackqc.read import queries
-
-from rackqc.design.judge import FUNCTIONAL, RESIDUAL_COLUMNS
 
 #: "Last month" of the what-if: the days up to the latest bench day in the store.
 LAST_MONTH = timedelta(days=30)
@@ -38,7 +37,7 @@ class PlantData:
     gear_sets: pd.DataFrame        # queries.judged_gear_sets
     racks: RackGeometry            # stacked, one row per gear set with a report, in ``report_ids`` order
     report_ids: np.ndarray
-    residual: np.ndarray           # (n, 6) bench minus model per gear set (bench_residual)
+    residual: np.ndarray           # (n, 6) bench minus model of each rack's gear set (bench_residual), same rows
 
     def stored_yield(self) -> dict:
         """The quality stage's verdict on the plant's measured gear sets: passed / judged, where judged
@@ -61,27 +60,26 @@ def stored_yield(gear_sets: pd.DataFrame) -> dict:
     failed = (status == "fail").any(axis=1)
     passed = (status == "pass").all(axis=1)
     judged = int((failed | passed).sum())
-    return {"gear_sets": int(len(gear_sets)), "judged": judged, "passed": int(passed.sum()),
+    return {"gear_sets": len(gear_sets), "judged": judged, "passed": int(passed.sum()),
             "failed": int(failed.sum()), "yield": float(passed.sum() / judged) if judged else None}
 
 
-def bench_residual(flags: pd.DataFrame) -> np.ndarray:
-    """Per gear set whose measured and predicted flags are all known, what its bench showed beyond the
-    model on each checked quantity: measured minus predicted, (n, 6) in :data:`judge.RESIDUAL_COLUMNS`
-    order, canonical units. flags: :func:`rackqc.read.queries.flag_values`."""
+def bench_residual(flags: pd.DataFrame, rack_serials: list[str]) -> np.ndarray:
+    """Per rack of ``rack_serials``, what its gear set's bench showed beyond the model on each checked
+    quantity: measured minus predicted, (n, 6) in :data:`judge.RESIDUAL_COLUMNS` order, canonical
+    units; a row of NaN where a flag of either source is unknown. flags: :func:`queries.flag_values`."""
+    out = np.full((len(rack_serials), len(RESIDUAL_COLUMNS)), np.nan)
     if flags.empty:
-        return np.empty((0, len(RESIDUAL_COLUMNS)))
+        return out
     wide = flags.pivot_table(index="rack_serial", columns=["check_name", "source"],
-                             values=["value", "value_lo", "value_hi"], aggfunc="first")
-    columns = []
-    for check, part in RESIDUAL_COLUMNS:
+                             values=["value", "value_lo", "value_hi"], aggfunc="first").reindex(rack_serials)
+    for j, (check, part) in enumerate(RESIDUAL_COLUMNS):
         field = "value" if part is None else ("value_lo", "value_hi")[part]
         pair = [(field, check, source) for source in ("measured", "predicted")]
-        if not all(c in wide.columns for c in pair):
-            return np.empty((0, len(RESIDUAL_COLUMNS)))
-        columns.append(wide[pair[0]].to_numpy(float) - wide[pair[1]].to_numpy(float))
-    table = np.column_stack(columns)
-    return table[np.isfinite(table).all(axis=1)]
+        if all(c in wide.columns for c in pair):
+            out[:, j] = wide[pair[0]].to_numpy(float) - wide[pair[1]].to_numpy(float)
+    out[~np.isfinite(out).all(axis=1)] = np.nan
+    return out
 
 
 def load_plant(conn: Connection, product_id: str) -> PlantData:
@@ -102,4 +100,6 @@ def load_plant(conn: Connection, product_id: str) -> PlantData:
     values = pd.concat([queries.cmm_values(conn, ids[i:i + IN_CHUNK]) for i in range(0, len(ids), IN_CHUNK)],
                        ignore_index=True)
     report_ids, racks = RackGeometry.stacked_from_cmm(values, product, report_ids=ids)
-    return PlantData(product, gear_sets, racks, report_ids, bench_residual(queries.flag_values(conn, product_id)))
+    rack_of = dict(zip(gear_sets["cmm_report_id"], gear_sets["rack_serial"]))
+    residual = bench_residual(queries.flag_values(conn, product_id), [rack_of[int(r)] for r in report_ids])
+    return PlantData(product, gear_sets, racks, report_ids, residual)

@@ -13,19 +13,23 @@ over-ball), the deviation from the drawing at tooth space j of one rack is
   of their twelve numbers, which keeps a plant's few heat-treatment batches as
   the clusters they are) or from a Gaussian of their mean and covariance
   (``gaussian``: smooth tails, but it spreads a few clusters into one bell);
-- e_kj, what is left per space: an AR(1) series along the rack with the
-  plant's lag-1 correlation ρ_k, unit variance, σ_k the plant's residual σ,
-  less its own least-squares level and trend (a measured rack's fitted a_k
-  and b_k already hold that part of its scatter: adding it again would widen
-  every rack by the fit's leverage, 2/n of the variance);
+- σ_k e_kj, what is left per space: in the ``empirical`` draw, the fitted
+  residual of another measured rack (all kinds from the same one), so a
+  damaged space (an over-ball bump of 10-25 µm at one space) stays one
+  space's bump; in the ``gaussian`` draw, an AR(1) series along the rack with
+  the plant's lag-1 correlation ρ_k and residual σ_k, less its own
+  least-squares level and trend (a rack's fitted a_k and b_k already hold
+  that part of its scatter: adding it again would widen every rack by the
+  fit's leverage, 2/n of the variance);
 - s_k, a scale of the whole deviation: 1 for the plant as it is; another
   value makes a process with the plant's shape but a different accuracy
   (:func:`class_scales`: the scale that makes an ISO 1328-1 class).
 
 Units as the CMM reports: deg for angles, µm for pitch, mm for over-ball
-(seed §4, the rack's CMM characteristics). The model leaves out what a
-Gaussian cannot hold: a damaged space (an over-ball bump at one space) is
-only a wider σ here; docs/tolerance.md says what that does to the yield.
+(seed §4, the rack's CMM characteristics). What a bootstrap cannot give is a
+rack unlike every measured one in its level, trend or residual; the Gaussian
+draw gives those, at the price of spreading clusters and bumps into bells
+(docs/tolerance.md compares the two on the sample plant).
 """
 
 from __future__ import annotations
@@ -91,7 +95,9 @@ class ScatterModel:
     n_spaces: int
     n_racks: int              # racks fitted from
     features: np.ndarray      # (n_racks, 12): the fitted racks' own levels and trends
-    empirical: bool = True    # draw features from ``features`` (bootstrap), else from the Gaussian
+    residuals: np.ndarray     # (n_racks, 6, n_spaces): their fitted residuals (pitch: 0 at space 01)
+    rows: np.ndarray          # (n_racks,) which racks of those given were fitted (the others miss a value)
+    empirical: bool = True    # bootstrap features and residuals from the racks, else draw them Gaussian
 
     def correlation(self) -> np.ndarray:
         """Correlation matrix of the twelve rack features."""
@@ -136,27 +142,33 @@ def deviations(product: Product, racks: RackGeometry) -> dict[str, np.ndarray]:
     return out
 
 
-def fit_scatter(product: Product, racks: RackGeometry | list[RackGeometry], empirical: bool = True) -> ScatterModel:
-    """The scatter model of measured racks (stacked, or a list); racks with a missing value are left out.
-    empirical: draw the racks' levels and trends by bootstrap (else from their Gaussian).
+def fit_scatter(product: Product, racks: RackGeometry | list[RackGeometry], empirical: bool = True,
+                keep: np.ndarray | None = None) -> ScatterModel:
+    """The scatter model of measured racks (stacked, or a list); racks with a missing value, or not in
+    ``keep`` (a boolean mask), are left out. empirical: bootstrap the racks' levels, trends and residuals
+    (else draw them from their Gaussian).
 
     Raises ValueError when fewer than :data:`MIN_RACKS` complete racks remain.
     """
     stacked = stack_racks(racks)
     devs = deviations(product, stacked)
     complete = np.all([np.isfinite(d).all(axis=1) for d in devs.values()], axis=0)
+    if keep is not None:
+        complete &= np.asarray(keep, bool)
     if complete.sum() < MIN_RACKS:
         raise ValueError(f"product {product.id}: {int(complete.sum())} measured racks without a missing CMM value, "
                          f"the scatter fit needs at least {MIN_RACKS}")
     n = stacked.position_mm.shape[1]
     u = along_rack(n)
     levels, trends, sigma, rho = [], [], [], []
-    for kind, d in devs.items():
+    residuals = np.zeros((int(complete.sum()), len(KINDS), n))
+    for i, (kind, d) in enumerate(devs.items()):
         d = d[complete]
         x = u[1:] if kind == "pitch" else u
         design = np.column_stack([np.ones_like(x), x])
         coef, *_ = np.linalg.lstsq(design, d.T, rcond=None)          # (2, n_racks)
         resid = d - (design @ coef).T
+        residuals[:, i, n - resid.shape[1]:] = resid
         levels.append(coef[0])
         trends.append(coef[1])
         dof = resid.size - 2 * resid.shape[0]
@@ -165,7 +177,7 @@ def fit_scatter(product: Product, racks: RackGeometry | list[RackGeometry], empi
         rho.append(float(np.clip(np.sum(resid[:, :-1] * resid[:, 1:]) / power, -0.95, 0.95)) if power > 0 else 0.0)
     features = np.column_stack(levels + trends)
     return ScatterModel(features.mean(axis=0), np.cov(features, rowvar=False), np.array(sigma), np.array(rho),
-                        n, int(complete.sum()), features, empirical)
+                        n, int(complete.sum()), features, residuals, np.flatnonzero(complete), empirical)
 
 
 @dataclass(frozen=True)
@@ -175,18 +187,19 @@ class Latent:
 
     features: np.ndarray      # (n, 12) standard normal (the Gaussian draw)
     pick: np.ndarray          # (n,) which fitted rack's features (the empirical draw)
-    residual: np.ndarray      # (n, 6, n_spaces) standard normal
+    pick_residual: np.ndarray  # (n,) which fitted rack's residuals (the empirical draw)
+    residual: np.ndarray      # (n, 6, n_spaces) standard normal (the Gaussian draw)
 
     @classmethod
-    def draw(cls, model: ScatterModel, n: int, rng: np.random.Generator) -> "Latent":
+    def draw(cls, model: ScatterModel, n: int, rng: np.random.Generator) -> Latent:
         return cls(rng.standard_normal((n, model.mean.size)), rng.integers(0, model.n_racks, n),
-                   rng.standard_normal((n, len(KINDS), model.n_spaces)))
+                   rng.integers(0, model.n_racks, n), rng.standard_normal((n, len(KINDS), model.n_spaces)))
 
     def __len__(self) -> int:
         return self.features.shape[0]
 
-    def take(self, rows) -> "Latent":
-        return Latent(self.features[rows], self.pick[rows], self.residual[rows])
+    def take(self, rows) -> Latent:
+        return Latent(self.features[rows], self.pick[rows], self.pick_residual[rows], self.residual[rows])
 
 
 def _cov_root(cov: np.ndarray) -> np.ndarray:
@@ -217,7 +230,10 @@ def draw_racks(product: Product, model: ScatterModel, latent: Latent, scales: di
     k = len(KINDS)
     feats = (model.features[latent.pick] if model.empirical
              else model.mean + latent.features @ _cov_root(model.cov).T)        # (n, 12)
-    resid = _ar1(latent.residual, model.rho)                                    # (n, 6, spaces)
+    if model.empirical:
+        resid = model.residuals[latent.pick_residual]                          # (n, 6, spaces), kind's unit
+    else:
+        resid = _ar1(latent.residual, model.rho) * model.sigma[None, :, None]
     u = along_rack(model.n_spaces)
     base = RackGeometry.perfect(product)
     nom = nominal(product)
@@ -229,8 +245,9 @@ def draw_racks(product: Product, model: ScatterModel, latent: Latent, scales: di
         dev = np.zeros((n, model.n_spaces))
         if kind not in perfect:
             # The fitted level and trend of a rack already hold its scatter's share along [1, u]:
-            # the redrawn scatter keeps only what is orthogonal to them, as a fitted residual is.
-            dev[:, first:] += feats[:, i:i + 1] + model.sigma[i] * _orthogonal(resid[:, i, first:], x)
+            # a drawn scatter keeps only what is orthogonal to them, as a fitted residual is.
+            scatter = resid[:, i, first:] if model.empirical else _orthogonal(resid[:, i, first:], x)
+            dev[:, first:] += feats[:, i:i + 1] + scatter
         if f"{kind}_trend" not in perfect:
             dev[:, first:] += feats[:, k + i:k + i + 1] * x
         fields[field] = nom[kind] + scales.get(kind, 1.0) * dev

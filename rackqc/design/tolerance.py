@@ -15,8 +15,9 @@ plain dict (the ``--json`` contract, docs/tolerance.md):
 from __future__ import annotations
 
 import math
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
+import numpy as np
 import pandas as pd
 
 from rackqc.design import montecarlo, scatter
@@ -41,19 +42,20 @@ def parse_what_if(text: str) -> tuple[str, int]:
     return name, int(value)
 
 
-def agreement(predicted: montecarlo.Tally, stored: dict) -> dict:
+def agreement(predicted: montecarlo.Tally, stored: dict, z: float = montecarlo.Z95) -> dict:
     """Does the plant's stored yield fall where the prediction says a plant of that many gear sets lands?
 
     The Monte Carlo interval is the prediction's own error; the stored yield is a share of only
     ``judged`` gear sets, so it scatters about the true yield by its binomial error as well. The
-    interval here holds both (95 %, normal approximation): p ± z √(p(1−p)/n_plant + σ²_MC).
+    interval here holds both (95 % for the default z, normal approximation):
+    p ± z √(p(1−p)/n_plant + σ²_MC).
     """
     p, n = predicted.yield_, stored["judged"]
     if not n or not math.isfinite(p):
         return {"interval": [None, None], "agrees": None}
     lo, hi = predicted.interval
     sigma_mc = (hi - lo) / (2 * montecarlo.Z95)
-    half = montecarlo.Z95 * math.sqrt(p * (1 - p) / n + sigma_mc ** 2)
+    half = z * math.sqrt(p * (1 - p) / n + sigma_mc ** 2)
     low, high = max(0.0, p - half), min(1.0, p + half)
     return {"interval": [low, high], "agrees": bool(low <= stored["yield"] <= high)}
 
@@ -68,7 +70,7 @@ def cmm_gate(last_month: pd.DataFrame, characteristic: str, flank_class: int) ->
     failed = (status == "fail").any(axis=1)
     passed = (status == "pass").all(axis=1)
     days = sorted(last_month["tested_on"]) if len(last_month) else []
-    return {"gear_sets": int(len(last_month)), "from": str(days[0]) if days else None,
+    return {"gear_sets": len(last_month), "from": str(days[0]) if days else None,
             "to": str(days[-1]) if days else None, "stopped_at_cmm": int(stopped.sum()),
             "failed_at_bench": int(failed.sum()),
             "scrapped_at_cmm_instead_of_bench": int((stopped & failed).sum()),
@@ -81,7 +83,7 @@ def residual_summary(residual) -> dict:
     if residual is None:
         return {"gear_sets": 0}
     names = [c if p is None else f"{c}_{('min', 'max')[p]}" for c, p in RESIDUAL_COLUMNS]
-    return {"gear_sets": int(len(residual)),
+    return {"gear_sets": len(residual),
             **{n: {"mean": float(residual[:, j].mean()), "sd": float(residual[:, j].std(ddof=1))}
                for j, n in enumerate(names)}}
 
@@ -89,12 +91,16 @@ def residual_summary(residual) -> dict:
 def tolerance_report(plant: PlantData, samples: int = 20_000, seed: int = 1, target: float = 0.99,
                      classes: Sequence[int] = montecarlo.DEFAULT_CLASSES, what_if: tuple[str, int] | None = None,
                      on_block: Callable[[int], None] | None = None, on_plan: Callable[[int], None] | None = None,
-                     residual: bool = True, empirical: bool = True) -> dict:
+                     residual: bool = True, empirical: bool = True, shares: bool = True) -> dict:
     """The tolerance run (module docstring). ``samples`` racks per process; ``residual=False`` judges
     the model's channels alone (no bench residual); ``empirical=False`` draws the racks' levels and
-    trends from a Gaussian. Raises ValueError when the racks cannot be fitted."""
+    trends from a Gaussian; ``shares=False`` leaves out the failure shares (they cost up to twelve more
+    model passes over the plant's failing racks). Raises ValueError when the racks cannot be fitted."""
     product = plant.product
-    model = scatter.fit_scatter(product, plant.racks, empirical)
+    known = np.isfinite(plant.residual).all(axis=1)
+    # With a bench residual, the racks fitted are those whose gear set gives one (they are paired).
+    use_residual = residual and known.sum() >= scatter.MIN_RACKS
+    model = scatter.fit_scatter(product, plant.racks, empirical, keep=known if use_residual else None)
     quantiles = scatter.pilot_quantiles_um(product, model)
     processes = [Process(f"class {a}", scatter.class_scales(product, quantiles, a), a) for a in classes]
     processes.append(Process(PLANT, {}))
@@ -103,16 +109,16 @@ def tolerance_report(plant: PlantData, samples: int = 20_000, seed: int = 1, tar
         s = scatter.characteristic_scale(product, quantiles, name, a)
         kinds = scatter.TOLERANCED[name][0]
         processes.append(Process(f"plant, {name} at class {a}", {k: s for k in kinds}, a))
-    bench = plant.residual if residual and len(plant.residual) else None
+    bench = plant.residual[model.rows] if use_residual else None
     if on_plan:
         on_plan(samples)
-    tallies = montecarlo.simulate(product, model, processes, samples, seed, bench, shares_of=PLANT,
-                                  on_block=on_block)
+    tallies = montecarlo.simulate(product, model, processes, samples, seed, bench,
+                                  shares_of=PLANT if shares else None, on_block=on_block)
     class_tallies = [tallies[p.label] for p in processes if p.label.startswith("class ")]
     stored = plant.stored_yield()
     report = {
         "product": product.id, "samples": samples, "seed": seed, "target": target,
-        "bench_residual": residual_summary(plant.residual if bench is not None else None),
+        "bench_residual": residual_summary(bench),
         "scatter": model.as_dict() | {"classes": scatter.plant_classes(product, quantiles),
                                       "quantiles_um": quantiles, "coverage": scatter.PROCESS_COVERAGE},
         "classes": [t.as_dict() for t in class_tallies],
