@@ -78,3 +78,16 @@ def trace_names(driver, component_id) -> list[str]:
 def console_errors(driver) -> list[str]:
     """Browser console messages of level SEVERE since the last call."""
     return [e["message"] for e in driver.get_log("browser") if e["level"] == "SEVERE"]
+
+
+def wait_until(driver, condition, what: str, timeout: float):
+    """``condition(driver)`` once it is truthy, polled every 0.2 s; TimeoutException naming ``what``."""
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    return WebDriverWait(driver, timeout, poll_frequency=0.2).until(lambda d: condition(d), message=what)
+
+
+def text_of(driver, component_id) -> str:
+    """The visible text of a component ('' while it is not on the page)."""
+    return driver.execute_script("const e = document.getElementById(arguments[0]); return e ? e.innerText : '';",
+                                 dom_id(component_id))
