@@ -33,6 +33,9 @@ def tolerance(product: str = typer.Option(..., "--product", help="Product id, as
               what_if: str | None = typer.Option(None, "--what-if",
                                                help="One characteristic at a class, the rest as the plant "
                                                     "makes them: helix=6, profile=7 or pitch=5."),
+              multibody: int = typer.Option(10, "--multibody", min=0,
+                                            help="Racks of the plant's scatter also judged with the multibody "
+                                                 "model (about 1 s CPU each); 0: none."),
               as_json: bool = typer.Option(False, "--json", help="JSON on stdout (docs/tolerance.md)."),
               data: Path | None = DataOpt, db: str | None = DbOpt) -> None:
     """Predicted yield per ISO 1328-1 class 4..11 and for the plant's own scatter, with Monte Carlo
@@ -58,7 +61,7 @@ def tolerance(product: str = typer.Option(..., "--product", help="Product id, as
         bar = progress()
         with bar:
             task = bar.add_task("tolerance", total=None)
-            report = tolerance_report(plant, samples, seed, target, what_if=asked,
+            report = tolerance_report(plant, samples, seed, target, what_if=asked, multibody=multibody,
                                       on_plan=lambda n: bar.update(task, total=n),
                                       on_block=lambda n: bar.advance(task, n))
     except (NoPlantData, ValueError) as exc:
@@ -115,6 +118,11 @@ def print_report(report: dict) -> None:
     if shares:
         top = [f"{r['words']} {_pct(r['share'])}" for r in shares[:4] if r["share"] > 0]
         say("failures removed by making one characteristic perfect: " + "; ".join(top), "drivers")
+    if "multibody" in report:
+        mb = report["multibody"]
+        say(f"multibody model on {mb['racks']} of the plant's racks: {mb['passed']} pass "
+            f"({_pct(mb['yield'])}, {_interval(mb)}), the analytical model passes {mb['analytical_passed']}; "
+            f"the same verdict on {mb['same_verdict']} of {mb['racks']}", "multibody")
     if "what_if" in report:
         w, month = report["what_if"], report["what_if"]["last_month"]
         say(f"{w['label']}: yield {_pct(w['yield'])} ({_interval(w)}); of {month['gear_sets']} gear sets tested "

@@ -137,17 +137,23 @@ def _judge(product, racks, cycles, residual) -> judge.Verdicts:
     return judge.verdicts(product, checked if residual is None else judge.with_residual(checked, residual))
 
 
+def _residual_rows(model, latent, residual, rng) -> np.ndarray | None:
+    """Each rack meets the bench through the residual of the gear set whose rack lent it its per-space
+    scatter (the empirical draw: a bench residual and the CMM error in that rack's values go together),
+    else of a gear set drawn at random."""
+    if residual is None:
+        return None
+    pick = latent.pick_residual if model.empirical else rng.integers(0, len(residual), len(latent))
+    return residual[pick]
+
+
 def _block(product, model, processes, cycles, residual, size, seed_seq, shares_of):
     """One block of racks through every process: (verdicts per process, removed-by-perfect counts)."""
     rng = np.random.default_rng(seed_seq)
     latent = scatter.Latent.draw(model, size, rng)
     out, removed = [], None
+    rows = _residual_rows(model, latent, residual, rng)          # the same in every process
     for proc in processes:
-        # Each rack meets the bench through the residual of the gear set whose rack lent it its per-space
-        # scatter (the empirical draw: a bench residual and the CMM error in that rack's values go
-        # together), else of a gear set drawn at random; the same in every process.
-        pick = latent.pick_residual if model.empirical else rng.integers(0, len(residual), size)
-        rows = None if residual is None else residual[pick]
         verdicts = _judge(product, scatter.draw_racks(product, model, latent, proc.scales), cycles, rows)
         out.append(verdicts)
         if proc.label == shares_of:
@@ -201,3 +207,33 @@ def loosest_class(tallies: Sequence[Tally], target: float) -> int | None:
             break
         best = t.flank_class
     return best
+
+
+#: Stream of the multibody sample's draws (apart from the blocks', so that its size changes nothing else).
+MULTIBODY_STREAM = 19
+
+
+def multibody_sample(product: Product, model: scatter.ScatterModel, process: Process, n_racks: int, seed: int,
+                     residual: np.ndarray | None = None) -> dict:
+    """``n_racks`` racks of ``process`` judged with the quasi-static multibody model (seed §4, about half a
+    second a run) beside the analytical one, on the same racks and bench residual: how far the yield
+    of the cheap model stands for the full one's."""
+    from rackqc.physics.multibody import MultibodyModel
+
+    rng = np.random.default_rng(np.random.SeedSequence([seed, MULTIBODY_STREAM]))
+    latent = scatter.Latent.draw(model, n_racks, rng)
+    racks = scatter.draw_racks(product, model, latent, process.scales)
+    cycles = judge.nominal_cycles(product)
+    multibody = MultibodyModel(product)
+    channels = {}
+    for test, kin in cycles.items():
+        runs = [multibody.predict(racks.row(i), kin, drive=test).channels() for i in range(n_racks)]
+        channels |= {c: np.vstack([run[c] for run in runs]) for c in NOMINAL_TESTS[test]}
+    rows = _residual_rows(model, latent, residual, rng)
+    checked = judge.checked_values(product, channels, cycles)
+    full = judge.verdicts(product, checked if rows is None else judge.with_residual(checked, rows))
+    cheap = _judge(product, racks, cycles, rows)
+    tally = Tally(f"{process.label}, multibody", process.flank_class)
+    tally.add(full)
+    return tally.as_dict() | {"analytical_passed": int(cheap.passed.sum()),
+                              "same_verdict": int((full.passed == cheap.passed).sum())}

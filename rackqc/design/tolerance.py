@@ -91,11 +91,13 @@ def residual_summary(residual) -> dict:
 def tolerance_report(plant: PlantData, samples: int = 20_000, seed: int = 1, target: float = 0.99,
                      classes: Sequence[int] = montecarlo.DEFAULT_CLASSES, what_if: tuple[str, int] | None = None,
                      on_block: Callable[[int], None] | None = None, on_plan: Callable[[int], None] | None = None,
-                     residual: bool = True, empirical: bool = True, shares: bool = True) -> dict:
+                     residual: bool = True, empirical: bool = True, shares: bool = True,
+                     multibody: int = 0) -> dict:
     """The tolerance run (module docstring). ``samples`` racks per process; ``residual=False`` judges
     the model's channels alone (no bench residual); ``empirical=False`` draws the racks' levels and
     trends from a Gaussian; ``shares=False`` leaves out the failure shares (they cost up to twelve more
-    model passes over the plant's failing racks). Raises ValueError when the racks cannot be fitted."""
+    model passes over the plant's failing racks); ``multibody``: racks of the plant's scatter judged with
+    the multibody model too (``multibody_sample``). Raises ValueError when the racks cannot be fitted."""
     product = plant.product
     known = np.isfinite(plant.residual).all(axis=1)
     # With a bench residual, the racks fitted are those whose gear set gives one (they are paired).
@@ -126,6 +128,8 @@ def tolerance_report(plant: PlantData, samples: int = 20_000, seed: int = 1, tar
         "plant": tallies[PLANT].as_dict() | {"stored": stored, "check": agreement(tallies[PLANT], stored)},
         "groups": scatter.groups(),
     }
+    if multibody:
+        report["multibody"] = montecarlo.multibody_sample(product, model, Process(PLANT, {}), multibody, seed, bench)
     if what_if:
         name, a = what_if
         report["what_if"] = tallies[processes[-1].label].as_dict() | {

@@ -88,11 +88,14 @@ def plant_store_frame(plant_store) -> dict:
 def test_cli_json_and_what_if(plant_store):
     result = CliRunner().invoke(app, ["tolerance", "--product", "RP7-M20", "--data", str(plant_store.data),
                                       "--db", plant_store.db, "--samples", "2000", "--seed", "3",
-                                      "--what-if", "helix=6", "--json"])
+                                      "--what-if", "helix=6", "--multibody", "2", "--json"])
     assert result.exit_code == 0, result.output
     report = json.loads(result.stdout)
     assert [c["class"] for c in report["classes"]] == list(range(4, 12))
     assert report["samples"] == 2000 and report["seed"] == 3
+    # The multibody sample: its own verdicts on two racks, beside the analytical model's on the same racks.
+    mb = report["multibody"]
+    assert mb["racks"] == 2 and mb["judged"] + mb["unknown"] == 2 and 0 <= mb["same_verdict"] <= 2
     month = report["what_if"]["last_month"]
     assert month["gear_sets"] == len(plant_store.plant().last_month())
     # Of the gear sets a tighter helix limit stops, each either failed or passed the bench (or was unknown).
@@ -104,7 +107,7 @@ def test_cli_json_and_what_if(plant_store):
 
 def test_cli_messages_for_a_users_mistake(plant_store):
     runner = CliRunner()
-    unknown = runner.invoke(app, ["tolerance", "--product", "NOPE", "--data", str(plant_store.data),
+    unknown = runner.invoke(app, ["tolerance", "--product", "NOPE", "--multibody", "0", "--data", str(plant_store.data),
                                   "--db", plant_store.db])
     assert unknown.exit_code == 2 and "product 'NOPE' is not in the store" in unknown.output
     assert "Traceback" not in unknown.output
