@@ -18,12 +18,12 @@ if [[ -n "${QUICK:-}" ]]; then
     sizes=(ingest "--sets 20" analytical "--sets 200" multibody "--repeat 1" multibody_facets "--facets 22,0.5"
            diagnose "--sets 2 --repeat 1"
            quality "--sets 20" dask "--sets 4 --repeat 1" nightly "--sets 20" dashboard "--sets 2000 --repeat 2"
-           cli "--sets 2000 --repeat 1")
+           cli "--sets 2000 --repeat 1" tolerance "--racks 10000")
 else
     sizes=(ingest "--sets 1000 --workers 2" analytical "--sets 2000" multibody "--repeat 3" multibody_facets ""
            diagnose ""
            quality "--sets 2000" dask "--sets 12 --repeat 2" nightly "--sets 200,2000" dashboard ""
-           cli "")
+           cli "" tolerance "")
 fi
 
 failed=()
