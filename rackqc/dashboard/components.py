@@ -7,6 +7,8 @@ import json
 from dash import Input, Output, State, clientside_callback, dcc, html
 
 from rackqc.dashboard import ids
+from rackqc.domain.channels import CHECKS, Quantity, shown
+from rackqc.pipeline.quality.flags import Flag
 
 
 def graph_config(name: str) -> dict:
@@ -68,3 +70,74 @@ def after_drawn(gate: str, graph_name: str, value: State) -> None:
     clientside_callback(_AFTER_DRAWN % json.dumps(dom_id), Output(gate, "data"),
                         Input(ids.graph(graph_name), "figure"), value, State(gate, "data"),
                         prevent_initial_call=True)
+
+
+# --- flags in words (every page shows a check the same way) ---------------------------------------
+
+def _check(flag: Flag):
+    return CHECKS.get(flag.check) or Quantity(flag.check, flag.check.replace("_", " "), flag.unit)
+
+
+def flag_value(flag: Flag) -> str:
+    """The checked value at its check's resolution: '48.2', '158.0 … 173.8', '9', or '—'."""
+    resolution = _check(flag).resolution
+    if flag.value is None:
+        return "—"
+    if isinstance(flag.value, tuple):
+        return " … ".join(shown(v, resolution) for v in flag.value)
+    return shown(flag.value, resolution)
+
+
+def flag_limit(flag: Flag) -> str:
+    """'≤ 100' or '150 … 350': the drawing's limit of the check."""
+    lo, hi = flag.limit
+    return f"≤ {hi:g}" if lo is None else f"{lo:g} … {hi:g}"
+
+
+def flag_summary(flag: Flag) -> str:
+    """'ISO 1328-1 class 9 (limit ≤ 8)', 'yoke travel peak-to-peak 112.3 µm (limit ≤ 100 µm)': one
+    failing or unknown check in the plant's words, with its value against its limit."""
+    check = _check(flag)
+    unit = f" {check.symbol}" if check.symbol else ""
+    value = f" {flag_value(flag)}{unit}" if flag.value is not None else ": unknown"
+    return f"{check.label}{value} (limit {flag_limit(flag)}{unit})"
+
+
+def serial_in_url(state_id: str) -> None:
+    """Keep ``?serial=`` of the address bar the serial a page shows (``state_id``'s data["serial"]),
+    so a reload or a shared link opens the same gear set; replaceState: no new page load."""
+    clientside_callback(
+        """function(state) {
+            const serial = state && state.serial;
+            if (!serial) { return window.dash_clientside.no_update; }
+            const url = new URL(window.location.href);
+            if (url.searchParams.get('serial') !== serial) {
+                url.searchParams.set('serial', serial);
+                window.history.replaceState(window.history.state, '', url.toString());
+            }
+            return window.dash_clientside.no_update;
+        }""", Output(state_id + URL_SINK, "data"), Input(state_id, "data"), prevent_initial_call=True)
+
+
+URL_SINK = "-url"
+
+
+def url_sink(state_id: str) -> dcc.Store:
+    """The (empty) output of :func:`serial_in_url`'s callback: put it in the page's layout."""
+    return dcc.Store(id=state_id + URL_SINK)
+
+
+#: The pages that show one gear set, and what each shows of it: the links between them.
+GEAR_SET_PAGES = (("/", "Overview", "its row in the table"), ("/gear-set", "Gear set", "measured against predicted"),
+                  ("/diagnose", "Diagnose", "which effect the model misses"),
+                  ("/models", "Models", "each model version's error"))
+
+
+def gear_set_links(serial: str, here: str) -> html.Div:
+    """Links to the other pages for the same gear set (``here``: this page's path, left out)."""
+    from urllib.parse import quote
+
+    links = [dcc.Link(f"{name}: {what}", href=f"{path}?serial={quote(serial)}", className="gear-set-link",
+                      id=f"link-{name.lower().replace(' ', '-')}")
+             for path, name, what in GEAR_SET_PAGES if path != here]
+    return html.Div([html.Span(f"{serial} on the other pages: "), *links], className="gear-set-links")

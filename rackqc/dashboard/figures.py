@@ -18,30 +18,41 @@ import plotly.graph_objects as go
 from plotly.subplots import make_subplots
 
 from rackqc.dashboard.downsample import MAX_POINTS, downsample
-from rackqc.domain.channels import MEASURED, series_column
+from rackqc.domain.channels import CMM_CHARACTERISTICS, MEASURED, quantity, series_column, symbol
 
-UNITS = {"yoke_position": "µm", "rack_roll": "deg", "rack_force": "N", "pinion_torque": "N·m",
-         "rack_position": "mm", "pinion_angle": "deg", "time": "s", "yoke": "µm", "roll": "deg", "force": "N",
-         "torque": "N·m", "um": "µm", "mm": "mm", "deg": "deg", "N*m": "N·m", "N": "N", "class": "class"}
-LABELS = {"rack_position": "rack position", "pinion_angle": "pinion angle", "time": "time",
-          "yoke_position": "yoke travel", "rack_roll": "rack roll", "rack_force": "rack force",
-          "pinion_torque": "pinion torque", "yoke": "yoke travel", "roll": "rack roll", "force": "rack force",
-          "torque": "pinion torque"}
 COLORS = {"measured": "#222222", "analytical": "#1f77b4", "multibody": "#ff7f0e",
           "analytical + effects": "#2ca02c", "before": "#d62728", "after": "#2ca02c",
           "pass": "#2ca02c", "fail": "#d62728", "unknown": "#9e9e9e"}
 STROKES = {1: ("stroke +y", "solid"), -1: ("stroke −y", "dot")}
 STATUSES = ("pass", "fail", "unknown")
 #: CMM kinds drawn per tooth space, in the order of the panels.
-CMM_KINDS = ("HELIX_L", "HELIX_R", "PRESS_L", "PRESS_R", "PITCH", "OVERBALL")
-CMM_TITLES = {"HELIX_L": "helix angle L", "HELIX_R": "helix angle R", "PRESS_L": "pressure angle L",
-              "PRESS_R": "pressure angle R", "PITCH": "single pitch deviation", "OVERBALL": "over-ball size"}
+CMM_KINDS = tuple(CMM_CHARACTERISTICS)
 TEMPLATE = "plotly_white"
+#: The channels a test's main plot draws: the rack drive is judged on roll and yoke travel, the
+#: pinion drive on its torque.
+MAIN_CHANNELS = {"rack_drive": ("rack_roll", "yoke_position"), "pinion_drive": ("pinion_torque",)}
 
 
-def label(channel: str) -> str:
-    """'yoke travel (µm)': the channel's name and unit, for an axis."""
-    return f"{LABELS.get(channel, channel)} ({UNITS.get(channel, '–')})"
+def label(name: str) -> str:
+    """'yoke travel (µm)': the plant's word and unit of a channel, characteristic or check, for an axis."""
+    return quantity(name).axis_title()
+
+
+def word(name: str) -> str:
+    """'yoke travel': the plant's word for a channel, CMM characteristic or check (a code name it does
+    not know, such as an effect's, as it is)."""
+    try:
+        return quantity(name).label
+    except KeyError:
+        return name
+
+
+def unit(name: str) -> str:
+    """'µm': the displayed unit of a channel, characteristic or check (or of a unit code)."""
+    try:
+        return quantity(name).symbol
+    except KeyError:
+        return symbol(name)
 
 
 def empty_figure(message: str) -> go.Figure:
@@ -77,17 +88,49 @@ def _stroke_traces(fig, frame, x_col, y, source, name, row, x_range, max_points,
                       row=row, col=col)
 
 
-def traces_figure(frame: pd.DataFrame, title: str, x_range: tuple[float, float] | None = None,
-                  max_points: int = MAX_POINTS, export: str | None = None) -> go.Figure:
-    """Roll and yoke travel against rack position, every source, both strokes; the residuals under them.
+def _limit_traces(fig, frame, channel, limit, row):
+    """The drawing's limit of ``channel`` on its plot, dashed red, named in the legend.
 
-    A residual is measured − that source's prediction.
+    ("pp", hi): a peak-to-peak limit per stroke, drawn as the stroke's lowest measured value + hi
+    (the zero is arbitrary, so only the span is judged); ("band", (lo, hi)): limits of the magnitude,
+    drawn at ±lo and ±hi.
     """
-    channels = [c for c in ("rack_roll", "yoke_position") if series_column(MEASURED, c) in frame]
+    kind, value = limit
+    x = frame["rack_position"].to_numpy(float)
+    span = [float(np.nanmin(x)), float(np.nanmax(x))]
+    measured = frame[series_column(MEASURED, channel)].to_numpy(float)
+    lines = []
+    if kind == "pp":
+        for direction, (stroke_name, dash) in STROKES.items():
+            rows = frame["direction"].to_numpy() == direction
+            if rows.any() and np.isfinite(measured[rows]).any():
+                lines.append((f"limit (peak-to-peak {value:g} {unit(channel)}), {stroke_name}",
+                              float(np.nanmin(measured[rows])) + value, dash))
+    else:
+        lo, hi = value
+        lines += [(f"limit (|{word(channel)}| {lo:g} … {hi:g} {unit(channel)})", sign * bound, "dash")
+                  for bound in (lo, hi) if bound is not None for sign in (1, -1)]
+    for i, (name, y, dash) in enumerate(lines):
+        fig.add_trace(go.Scatter(x=span, y=[y, y], mode="lines", name=name, legendgroup=f"limit{channel}{name}",
+                                 showlegend=kind == "pp" or i == 0, hoverinfo="name+y",
+                                 line={"color": COLORS["fail"], "dash": "dash" if kind == "band" else dash,
+                                       "width": 1.2}), row=row, col=1)
+
+
+def traces_figure(frame: pd.DataFrame, title: str, x_range: tuple[float, float] | None = None,
+                  max_points: int = MAX_POINTS, export: str | None = None, test: str = "rack_drive",
+                  limits: Mapping[str, tuple] | None = None) -> go.Figure:
+    """The channels a test is judged on (:data:`MAIN_CHANNELS`: roll and yoke travel of the rack
+    drive, torque of the pinion drive) against rack position, every source, both strokes, the
+    drawing's limits (``limits``: channel -> ("pp", max) or ("band", (lo, hi)), see
+    :func:`_limit_traces`); the residuals under them. A residual is measured − that source's prediction.
+    """
+    channels = [c for c in MAIN_CHANNELS.get(test, MAIN_CHANNELS["rack_drive"])
+                if series_column(MEASURED, c) in frame]
     if not channels:
-        return empty_figure("this run records neither rack roll nor yoke travel")
-    titles = [f"{LABELS[c]}: measured and predicted" for c in channels] + \
-             [f"{LABELS[c]} residual (measured − predicted)" for c in channels]
+        return empty_figure(f"this run records none of {', '.join(map(word, MAIN_CHANNELS.get(test, ())))}")
+    titles = [f"{word(c)}: measured and predicted" for c in channels] + \
+             [f"{word(c)} residual (measured − predicted)" for c in channels]
     fig = make_subplots(rows=2 * len(channels), cols=1, shared_xaxes=True, vertical_spacing=0.05,
                         subplot_titles=titles)
     for i, channel in enumerate(channels):
@@ -99,8 +142,10 @@ def traces_figure(frame: pd.DataFrame, title: str, x_range: tuple[float, float] 
             if source != MEASURED:
                 _stroke_traces(fig, frame, "rack_position", measured - values, source, source,
                                len(channels) + i + 1, x_range, max_points, showlegend=False)
+        if limits and channel in limits:
+            _limit_traces(fig, frame, channel, limits[channel], i + 1)
         fig.update_yaxes(title_text=label(channel), row=i + 1, col=1)
-        fig.update_yaxes(title_text=f"residual ({UNITS[channel]})", row=len(channels) + i + 1, col=1)
+        fig.update_yaxes(title_text=f"residual ({unit(channel)})", row=len(channels) + i + 1, col=1)
     # Shared x: the unit stands under the bottom panel only.
     fig.update_xaxes(title_text=label("rack_position"), row=2 * len(channels), col=1)
     # Ticks and titles fit the fixed margins of _finish: with automargin plotly lays the four
@@ -121,7 +166,7 @@ def forces_figure(frames: Mapping[str, pd.DataFrame], limits: Mapping[str, tuple
     if not channels:
         return empty_figure("no run records rack force or pinion torque")
     fig = make_subplots(rows=len(channels), cols=1, vertical_spacing=0.22,
-                        subplot_titles=[f"{LABELS[c]} against its limits" for c in channels])
+                        subplot_titles=[f"{word(c)} against its limits" for c in channels])
     for i, channel in enumerate(channels, start=1):
         frame = frames[channel]
         for source in sources_in(frame, channel):
@@ -147,13 +192,13 @@ def cmm_figure(values: pd.DataFrame, title: str, export: str | None = None) -> g
     if not kinds:
         return empty_figure("no CMM values for this rack")
     fig = make_subplots(rows=(len(kinds) + 1) // 2, cols=2, vertical_spacing=0.1, horizontal_spacing=0.1,
-                        subplot_titles=[CMM_TITLES[k] for k in kinds])
+                        subplot_titles=[word(k) for k in kinds])
     for i, kind in enumerate(kinds):
         row, col = i // 2 + 1, i % 2 + 1
         v = values[values["kind"] == kind].sort_values("space")
         dev = v["value"] - v["nominal"]
         lower, upper = v["lower_limit"] - v["nominal"], v["upper_limit"] - v["nominal"]
-        unit = UNITS.get(str(v["unit"].iloc[0]), str(v["unit"].iloc[0]))
+        shown_unit = symbol(str(v["unit"].iloc[0]))
         band = pd.concat([v["space"], v["space"][::-1]])
         fig.add_trace(go.Scatter(x=band, y=pd.concat([upper, lower[::-1]]), fill="toself", mode="lines",
                                  line={"width": 0}, fillcolor="rgba(44,160,44,0.12)", name="tolerance band",
@@ -163,7 +208,7 @@ def cmm_figure(values: pd.DataFrame, title: str, export: str | None = None) -> g
                                  legendgroup="dev", showlegend=i == 0, line={"color": COLORS[MEASURED]},
                                  marker={"color": np.where(bad, COLORS["fail"], COLORS[MEASURED]), "size": 6}),
                       row=row, col=col)
-        fig.update_yaxes(title_text=f"deviation ({unit})", row=row, col=col)
+        fig.update_yaxes(title_text=f"deviation ({shown_unit})", row=row, col=col)
         fig.update_xaxes(title_text="tooth space (number)", row=row, col=col)
     return _finish(fig, title, 230 * ((len(kinds) + 1) // 2) + 80, export)
 
@@ -186,11 +231,11 @@ def flag_totals_figure(counts: pd.DataFrame, title: str, export: str | None = No
     n = counts.groupby(["check_name", "status"])["n"].sum()
     fig = go.Figure()
     for status in STATUSES:
-        fig.add_trace(go.Bar(y=checks, x=[int(n.get((c, status), 0)) for c in checks], name=status,
-                             orientation="h", marker_color=COLORS[status]))
+        fig.add_trace(go.Bar(y=[word(c) for c in checks], x=[int(n.get((c, status), 0)) for c in checks],
+                             name=status, orientation="h", marker_color=COLORS[status]))
     fig.update_layout(barmode="stack")
     fig.update_xaxes(title_text="gear sets (count)")
-    fig.update_yaxes(title_text="check (name)", autorange="reversed")
+    fig.update_yaxes(title_text="functional check (name)", autorange="reversed")
     return _finish(fig, title, 320, export)
 
 
@@ -246,7 +291,6 @@ def angle_figure(angle_deg: np.ndarray, before: np.ndarray, after: np.ndarray | 
                  max_points: int = 3000, export: str | None = None) -> go.Figure:
     """The residual against pinion angle (mod 360°), before and after the switched-on effects, with
     its synchronous average (mean per angle bin) on top. ``averages``: name -> (bin centres, means)."""
-    unit = UNITS[channel]
     fig = go.Figure()
     theta = np.mod(np.asarray(angle_deg, float), 360.0)
     for name, values in (("before", before), ("after", after)):
@@ -259,8 +303,8 @@ def angle_figure(angle_deg: np.ndarray, before: np.ndarray, after: np.ndarray | 
         fig.add_trace(go.Scatter(x=centres, y=means, mode="lines", name=f"synchronous average {name}",
                                  line={"color": COLORS[name], "width": 3}))
     fig.update_xaxes(title_text="pinion angle mod 360 (deg)", range=[0, 360], dtick=45)
-    fig.update_yaxes(title_text=f"{LABELS[channel]} residual ({unit})")
-    return _finish(fig, f"{LABELS[channel].capitalize()} residual in the pinion-angle domain", 380, export)
+    fig.update_yaxes(title_text=f"{word(channel)} residual ({unit(channel)})")
+    return _finish(fig, f"{word(channel).capitalize()} residual in the pinion-angle domain", 380, export)
 
 
 def spectrum_figure(spectra: Mapping[str, tuple[np.ndarray, np.ndarray]], channel: str, max_order: float = 20.0,
@@ -272,8 +316,8 @@ def spectrum_figure(spectra: Mapping[str, tuple[np.ndarray, np.ndarray]], channe
         fig.add_trace(go.Scatter(x=np.asarray(order)[keep], y=np.asarray(amplitude)[keep], mode="lines",
                                  name=name, line={"color": COLORS.get(name), "width": 2}))
     fig.update_xaxes(title_text="order (per pinion revolution)")
-    fig.update_yaxes(title_text=f"amplitude ({UNITS[channel]})")
-    return _finish(fig, f"Order spectrum of the {LABELS[channel]} residual", 320, export)
+    fig.update_yaxes(title_text=f"amplitude ({unit(channel)})")
+    return _finish(fig, f"Order spectrum of the {word(channel)} residual", 320, export)
 
 
 def error_figure(before: Mapping[str, float], after: Mapping[str, float] | None, effects: Sequence[str],
@@ -282,7 +326,7 @@ def error_figure(before: Mapping[str, float], after: Mapping[str, float] | None,
     channels = [c for c in ("yoke", "roll", "force", "torque") if c in before]
     if not channels:
         return empty_figure("no channel to score")
-    fig = make_subplots(rows=1, cols=len(channels), subplot_titles=[LABELS[c] for c in channels])
+    fig = make_subplots(rows=1, cols=len(channels), subplot_titles=[word(c) for c in channels])
     after_name = "with " + (", ".join(effects) if effects else "no effect")
     for i, c in enumerate(channels, start=1):
         fig.add_trace(go.Bar(x=["baseline"], y=[before[c]], name="baseline", marker_color=COLORS["before"],
@@ -291,38 +335,47 @@ def error_figure(before: Mapping[str, float], after: Mapping[str, float] | None,
             fig.add_trace(go.Bar(x=[after_name], y=[after[c]], name=after_name, marker_color=COLORS["after"],
                                  showlegend=i == 1, text=[f"{after[c]:.3g}"], textposition="outside"),
                           row=1, col=i)
-        fig.update_yaxes(title_text=f"out-of-sample RMS ({UNITS[c]})", row=1, col=i, rangemode="tozero")
+        fig.update_yaxes(title_text=f"out-of-sample RMS ({unit(c)})", row=1, col=i, rangemode="tozero")
         fig.update_xaxes(title_text="model (effects)", row=1, col=i)
     return _finish(fig, "Out-of-sample error before and after (fitted on half the run, scored on the other)",
                    360, export)
 
 
 def population_figure(groups: Sequence[Mapping], by: str, export: str | None = None) -> go.Figure:
-    """Per group, the share of gear sets in which each effect is concluded missing."""
-    rows = [(str(g["group"]), e["effect"], 100 * e["missing_share"]) for g in groups for e in g["effects"]]
+    """Per group, the share of gear sets in which each effect is concluded missing, groups sorted by
+    their largest share (then name), each labelled with its number of gear sets n."""
+    rows = [(f"{g['group']} (n = {g['n_sets']})", e["effect"], 100 * e["missing_share"], e["missing_count"],
+             g["n_sets"]) for g in groups for e in g["effects"]]
     if not rows:
         return empty_figure("no effect is missing in this selection")
-    table = pd.DataFrame(rows, columns=["group", "effect", "share"])
-    fig = go.Figure([go.Bar(x=part["group"], y=part["share"], name=effect, showlegend=True)
+    table = pd.DataFrame(rows, columns=["group", "effect", "share", "count", "n"])
+    order = (table.groupby("group")["share"].max().reset_index()
+             .sort_values(["share", "group"], ascending=[False, True])["group"].tolist())
+    fig = go.Figure([go.Bar(x=part["group"], y=part["share"], name=effect, showlegend=True,
+                            customdata=np.stack([part["count"], part["n"]], axis=1),
+                            hovertemplate="%{x}: %{y:.0f} % (%{customdata[0]} of %{customdata[1]})"
+                                          f"<extra>{effect}</extra>")
                      for effect, part in table.groupby("effect")])
     fig.update_layout(barmode="group")
-    fig.update_xaxes(title_text=f"{by} (name)")
+    fig.update_xaxes(title_text=f"{by} (gear sets diagnosed)", categoryorder="array", categoryarray=order)
     fig.update_yaxes(title_text="gear sets missing the effect (%)", range=[0, 105])
     return _finish(fig, f"Missing effects across the population, by {by}", 340, export)
 
 
 # --- models -------------------------------------------------------------------------------
 
-def ladder_figure(errors: pd.DataFrame, export: str | None = None) -> go.Figure:
-    """Out-of-sample error across the population as effects are added one at a time.
+def ladder_figure(errors: pd.DataFrame, export: str | None = None, error_name: str = "out-of-sample RMS"
+                  ) -> go.Figure:
+    """Error across the population as effects are added one at a time.
 
     errors: one row per (step, model, gear_set, channel, error); step 0 is the baseline.
-    Median and interquartile range over the gear sets, one panel per channel.
+    Median and interquartile range over the gear sets, one panel per channel (torque too, where
+    a stored pinion-drive prediction has it); ``error_name``: what the error is, for the axes.
     """
     if errors.empty:
         return empty_figure("no model errors yet")
-    channels = [c for c in ("yoke", "roll", "force") if c in set(errors["channel"])]
-    fig = make_subplots(rows=1, cols=len(channels), subplot_titles=[LABELS[c] for c in channels])
+    channels = [c for c in ("yoke", "roll", "force", "torque") if c in set(errors["channel"])]
+    fig = make_subplots(rows=1, cols=len(channels), subplot_titles=[word(c) for c in channels])
     for i, c in enumerate(channels, start=1):
         part = errors[errors["channel"] == c]
         stats = part.groupby(["step", "model"])["error"].quantile([0.25, 0.5, 0.75]).unstack().reset_index()
@@ -331,7 +384,7 @@ def ladder_figure(errors: pd.DataFrame, export: str | None = None) -> go.Figure:
                                  showlegend=i == 1, line={"color": COLORS["after"], "width": 3},
                                  error_y={"type": "data", "symmetric": False, "array": stats[0.75] - stats[0.5],
                                           "arrayminus": stats[0.5] - stats[0.25]}), row=1, col=i)
-        fig.update_yaxes(title_text=f"out-of-sample RMS ({UNITS[c]})", rangemode="tozero", row=1, col=i)
+        fig.update_yaxes(title_text=f"{error_name} ({unit(c)})", rangemode="tozero", row=1, col=i)
         fig.update_xaxes(title_text="model (effects added)", row=1, col=i)
     n = errors["gear_set"].nunique()
     return _finish(fig, f"Error across {n} gear sets as effects are added (median, bars: quartiles)", 420, export)
@@ -340,14 +393,14 @@ def ladder_figure(errors: pd.DataFrame, export: str | None = None) -> go.Figure:
 def versions_figure(table: pd.DataFrame, export: str | None = None) -> go.Figure:
     """Mean model error per stored model version, one panel per channel, versions in creation order."""
     channels = [c for c in ("yoke", "roll", "force", "torque") if table[f"{c}_mean"].notna().any()]
-    fig = make_subplots(rows=1, cols=len(channels), subplot_titles=[LABELS[c] for c in channels])
+    fig = make_subplots(rows=1, cols=len(channels), subplot_titles=[word(c) for c in channels])
     for i, c in enumerate(channels, start=1):
         fig.add_trace(go.Bar(x=table["version"], y=table[f"{c}_mean"], name="mean", showlegend=i == 1,
                              marker_color=COLORS["analytical"], customdata=table["runs"],
                              hovertemplate="%{x}: %{y:.3g}, %{customdata} runs<extra></extra>"), row=1, col=i)
         fig.add_trace(go.Scatter(x=table["version"], y=table[f"{c}_max"], name="worst run", mode="markers",
                                  showlegend=i == 1, marker={"color": COLORS["fail"], "symbol": "x"}), row=1, col=i)
-        fig.update_yaxes(title_text=f"RMS error ({UNITS[c]})", rangemode="tozero", row=1, col=i)
+        fig.update_yaxes(title_text=f"RMS error ({unit(c)})", rangemode="tozero", row=1, col=i)
         fig.update_xaxes(title_text="model version (name)", row=1, col=i)
     return _finish(fig, "Model error across the population, per stored version", 380, export)
 
@@ -388,11 +441,14 @@ def capability_figure(table: pd.DataFrame, target: float = 1.33, export: str | N
     """Cp and Cpk per CMM characteristic, with the usual 1.33 target."""
     if table.empty:
         return empty_figure("no CMM values in this selection")
-    fig = go.Figure([go.Bar(x=table["kind"], y=table["cp"], name="Cp", marker_color=COLORS["analytical"]),
-                     go.Bar(x=table["kind"], y=table["cpk"], name="Cpk", marker_color=COLORS["multibody"])])
+    names = [word(k) for k in table["kind"]]
+    low = np.asarray(table["cpk"], float) < target
+    fig = go.Figure([go.Bar(x=names, y=table["cp"], name="Cp", marker_color=COLORS["analytical"]),
+                     go.Bar(x=names, y=table["cpk"], name=f"Cpk (red: below {target})",
+                            marker_color=np.where(low, COLORS["fail"], COLORS["multibody"]).tolist())])
     fig.add_hline(y=target, line={"color": COLORS["pass"], "dash": "dash"}, annotation_text=f"target {target}")
     fig.update_layout(barmode="group")
-    fig.update_xaxes(title_text="CMM characteristic (kind)")
+    fig.update_xaxes(title_text="CMM characteristic (name)")
     fig.update_yaxes(title_text="capability index (dimensionless)", rangemode="tozero")
     return _finish(fig, "Process capability per characteristic (every tooth space, deviation from nominal)",
                    340, export)

@@ -48,6 +48,9 @@ GS_STATE = "gear-set-state"
 GS_DRAWN = "gear-set-drawn"
 GS_ZOOM = "gear-set-zoom"
 GS_MODELS = "gear-set-models"
+GS_BADGE = "gear-set-badge"
+GS_VERDICT = "gear-set-verdict"
+GS_LINKS = "gear-set-links"
 
 # --- diagnose -----------------------------------------------------------------------------
 DG_SERIAL = "diagnose-serial"
@@ -66,6 +69,8 @@ DG_POP_RUN = "diagnose-population-run"
 DG_POP_STATUS = "diagnose-population-status"
 DG_POPULATION = "diagnose-population"
 DG_STATE = "diagnose-state"
+DG_LINKS = "diagnose-links"
+DG_REQUEST = "diagnose-request"
 
 # --- models -------------------------------------------------------------------------------
 MD_VERSIONS = "models-versions"
@@ -73,6 +78,9 @@ MD_DAY = "models-day"
 MD_RUN = "models-run"
 MD_STATUS = "models-status"
 MD_LADDER = "models-ladder"
+MD_SERIAL = "models-serial"
+MD_GEAR_SET = "models-gear-set"
+MD_STATE = "models-state"
 
 # --- statistics ---------------------------------------------------------------------------
 ST_DAYS = "statistics-days"

@@ -116,3 +116,80 @@ def symbol(unit: str) -> str:
 def series_column(source: str, channel_name: str) -> str:
     """The column of one source's series in a wide frame: 'analytical:rack_roll'."""
     return f"{source}:{channel_name}"
+
+
+# --- display names of what is not a bench channel (appended: the CMM characteristics, the checks) ---
+
+import math  # noqa: E402  (appended with the functions that need it)
+
+@dataclass(frozen=True)
+class Quantity:
+    """Something shown to people that is not a bench channel: a CMM characteristic or a check.
+
+    name: the store's code (``HELIX_L``, ``yoke_clearance``); label: the plant's word;
+    unit: the store's unit code; resolution: the display and export step, in that unit.
+    """
+
+    name: str
+    label: str
+    unit: str
+    resolution: float = 1e-3
+
+    @property
+    def symbol(self) -> str:
+        return symbol(self.unit)
+
+    def axis_title(self) -> str:
+        """'helix angle L (deg)'."""
+        return f"{self.label} ({self.symbol})" if self.symbol else self.label
+
+    def header(self) -> str:
+        """'helix angle L [deg]': a CSV column header."""
+        return f"{self.label} [{self.symbol}]" if self.symbol else self.label
+
+
+#: CMM characteristic kinds of a rack report (docs/formats.md, "CMM reports"), in the order pages draw
+#: them. Angles in deg to 1e-4 (a CMM reports 0.001°), lengths in µm to 0.1 µm.
+CMM_CHARACTERISTICS: dict[str, Quantity] = {q.name: q for q in (
+    Quantity("HELIX_L", "helix angle L", "deg", 1e-4),
+    Quantity("HELIX_R", "helix angle R", "deg", 1e-4),
+    Quantity("PRESS_L", "pressure angle L", "deg", 1e-4),
+    Quantity("PRESS_R", "pressure angle R", "deg", 1e-4),
+    Quantity("PITCH", "single pitch deviation", "um", 0.1),
+    Quantity("OVERBALL", "over-ball size", "mm", 1e-4),
+)}
+
+#: The quality stage's checks (rackqc.pipeline.quality.flags, docs/quality.md) as people read them.
+CHECKS: dict[str, Quantity] = {q.name: q for q in (
+    Quantity("yoke_clearance", "yoke travel peak-to-peak", "um", 0.1),
+    Quantity("rack_force", "rack force", "N", 0.1),
+    Quantity("pinion_torque", "pinion torque", "N*m", 0.001),
+    Quantity("rack_roll", "rack roll peak-to-peak", "deg", 1e-4),
+    Quantity("iso1328_grade", "ISO 1328-1 class", "class", 1.0),
+)}
+SYMBOLS["class"] = ""
+
+
+def quantity(name: str) -> Channel | Quantity:
+    """The channel, CMM characteristic or check of a code name; KeyError if none."""
+    for table in (CHANNELS, CMM_CHARACTERISTICS, CHECKS):
+        if name in table:
+            return table[name]
+    return BY_SHORT[name]
+
+
+def rounded(value: float, resolution: float) -> float:
+    """``value`` to the nearest multiple of ``resolution``, without float noise (0.0132, never
+    0.013200000000000003): rounded to the resolution's decimals after the step. NaN stays NaN."""
+    if not math.isfinite(value):
+        return value
+    decimals = max(0, -math.floor(math.log10(resolution))) if resolution > 0 else 6
+    return round(round(value / resolution) * resolution, decimals)
+
+
+def shown(value: float | None, resolution: float) -> str:
+    """``value`` as text at ``resolution`` ('40.78'), '—' for None or NaN."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "—"
+    decimals = max(0, -math.floor(math.log10(resolution))) if resolution > 0 else 6
+    return f"{rounded(float(value), resolution):.{decimals}f}"

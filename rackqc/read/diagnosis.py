@@ -24,6 +24,7 @@ from rackqc.pipeline.diagnose import (
 from rackqc.pipeline.diagnose.diagnosis import prepare
 from rackqc.pipeline.diagnose.fit import fit_model, model_residuals
 from rackqc.pipeline.diagnose.rundata import SHORT_NAMES
+from rackqc.pipeline.diagnose.selection import DELTA_BIC_THRESHOLD
 from rackqc.read.gearset import ANALYTICAL, WITH_EFFECTS, GearSetView, align
 
 #: The run diagnosis reads: the rack drive has both strokes and every pinion angle.
@@ -117,19 +118,42 @@ def angle_domain(view: GearSetView, switched: Switched, channel: str, test: str 
 def candidates_table(report: dict) -> pd.DataFrame:
     """The ranked candidates of a diagnosis: effect, verdict, explained fraction, ΔBIC, parameters."""
     rows = []
+    threshold = report.get("method", {}).get("threshold", DELTA_BIC_THRESHOLD)
     for c in report["candidates"]:
         units = c.get("units", {})
         params = ", ".join(f"{k} = {v:.3g} {units.get(k, '')}".strip() for k, v in c["params"].items()
                            if v is not None)
         rows.append({"effect": c["effect"], "channels": c["channel"],
                      "missing": "yes" if c["effect"] in report["missing"] else "no",
+                     "why": verdict_reason(c, report["missing"], threshold),
                      "explained_pct": round(100 * (c["explained_fraction"] or 0.0), 1),
                      "delta_bic": None if c["criterion"] is None else round(c["criterion"], 1),
                      "plausible": "yes" if c["plausible"] else "no: " + "; ".join(c["problems"]),
                      "parameters": params})
-    table = pd.DataFrame(rows, columns=["effect", "channels", "missing", "explained_pct", "delta_bic", "plausible",
-                                        "parameters"])
+    table = pd.DataFrame(rows, columns=["effect", "channels", "missing", "why", "explained_pct", "delta_bic",
+                                        "plausible", "parameters"])
     return table.sort_values(["missing", "explained_pct"], ascending=[False, False], ignore_index=True)
+
+
+def verdict_reason(candidate: dict, missing: Sequence[str], threshold: float) -> str:
+    """Why the diagnosis concluded an effect missing or not, in words (the selection's rule,
+    rackqc.pipeline.diagnose.selection: plausible and ΔBIC ≤ threshold, confirmed at the end).
+
+    A large explained share beside "not missing" is an effect that would explain the same structure
+    as one already selected, but adds too little on top of it.
+    """
+    bic = candidate["criterion"]
+    if candidate["effect"] in missing:
+        return f"missing: ΔBIC {bic:.1f} ≤ {threshold:g} and plausible"
+    if not candidate["plausible"]:
+        return "not missing: implausible (" + "; ".join(candidate["problems"]) + ")"
+    if bic is None:
+        return "not missing: not fitted (its channel is not in this run)"
+    if bic > threshold:
+        return (f"not missing: ΔBIC {bic:.1f} > {threshold:g} with the selected effects in the model "
+                "(what it would explain, they explain already)" if missing else
+                f"not missing: ΔBIC {bic:.1f} > {threshold:g}, the data do not ask for it")
+    return f"not missing: dropped when the selection was confirmed (ΔBIC {bic:.1f})"
 
 
 def population(reports: Sequence[dict], by: str) -> list[dict]:

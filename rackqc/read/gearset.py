@@ -1,11 +1,13 @@
 """One gear set as the pages show it: its runs, its rack, the models' predictions and its flags.
 
-Predictions come from the compute stage's store (``predictions``, every model
-version it ran) where they exist; the analytical model (milliseconds) is run
-here where they do not, the multibody model on request (about a second per
-6,000 samples, so pages run it in a background callback). The page of one gear set
-judges its flags here, with rackqc.pipeline.quality's own functions, against every model
-shown; the population pages read the quality stage's stored flags instead.
+What a stage stored is read, never recomputed: predictions from the compute stage's
+store (``predictions`` and their Parquet files, every model version it ran), the
+ISO 1328-1 class and the flags from the quality stage's tables. Only what is not
+stored yet is computed here, and said so (:meth:`GearSetView.computed`): the
+analytical model (milliseconds) for a run without a stored prediction, the class
+and flags of a gear set the quality stage has not judged (with
+rackqc.pipeline.quality's own functions), the multibody model on request (about a
+second per 6,000 samples, so pages run it in a background callback).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from datetime import datetime
+from functools import cached_property
 from typing import Mapping
 
 import numpy as np
@@ -55,6 +58,8 @@ class RunView:
     data: pd.DataFrame
     kinematics: Kinematics
     predictions: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    #: Models whose prediction of this run was computed here, not read from the store.
+    computed: set[str] = field(default_factory=set)
 
     def measured(self) -> dict[str, np.ndarray]:
         return {c: self.data[c].to_numpy(float) for c in CHECK_CHANNEL.values() if c in self.data}
@@ -68,11 +73,41 @@ class GearSetView:
     cmm: pd.DataFrame
     rack: RackGeometry
     runs: dict[str, RunView]
-    iso_class: float
+    #: The quality stage's ISO 1328-1 class of the report (NaN: stored as unknown; None: nothing stored).
+    stored_iso_class: float | None = None
+    #: The quality stage's flags of the gear set (queries.stored_flags; empty: not judged yet).
+    stored_flags: pd.DataFrame = field(default_factory=lambda: pd.DataFrame(columns=queries.FLAG_COLUMNS))
+
+    @cached_property
+    def iso_class(self) -> float:
+        """The rack's ISO 1328-1 class (12: worse than 11, NaN: unknown): the stored one, else graded here."""
+        if self.stored_iso_class is not None:
+            return self.stored_iso_class
+        return iso_class(self.product, self.rack)
+
+    def computed(self) -> list[str]:
+        """What this view computed because no stage had stored it (empty: everything was read)."""
+        out = [f"the {model} prediction of the {run.test.replace('_', ' ')} run"
+               for run in self.runs.values() for model in sorted(run.computed)]
+        out += ["the ISO 1328-1 class"] if self.stored_iso_class is None else []
+        out += ["the quality flags"] if self.stored_flags.empty else []
+        return out
+
+    def judged(self, source: str = "measured") -> list[Flag]:
+        """The quality stage's stored flags of ``source`` ("measured" or "predicted"), or where it
+        stored none, the same checks judged here (:meth:`flags`; :meth:`computed` says so)."""
+        stored = self.stored_flags[self.stored_flags["source"] == source]
+        if not stored.empty:
+            return [stored_flag(row) for row in stored.to_dict("records")]
+        return self.flags(source if source == "measured" else f"predicted:{ANALYTICAL}")
+
+    def verdict(self) -> str:
+        """PASS, FAIL or UNKNOWN of the measured checks (:func:`verdict`)."""
+        return verdict([f.status for f in self.judged()])
 
     def flags(self, source: str = "measured") -> list[Flag]:
-        """The gear set's verdicts from its measured runs, or from a model's predictions
-        (``source`` = "predicted:<model>")."""
+        """The gear set's verdicts judged here from its measured runs, or from a model's predictions
+        (``source`` = "predicted:<model>"); the pages show :meth:`judged`, the stored ones."""
         per_run = []
         for run in self.runs.values():
             channels = run.measured()
@@ -93,6 +128,26 @@ class GearSetView:
             return math.nan
         diff = run.data["yoke_position"].to_numpy(float) - run.predictions[ANALYTICAL]["yoke_position"]
         return float(np.sqrt(np.nanmean((diff - np.nanmean(diff)) ** 2))) if np.isfinite(diff).any() else math.nan
+
+
+def verdict(statuses) -> str:
+    """A gear set fails if any check fails, is unknown if any is unknown or none was judged, else passes."""
+    statuses = list(statuses)
+    if "fail" in statuses:
+        return "fail"
+    return "unknown" if "unknown" in statuses or not statuses else "pass"
+
+
+def stored_flag(row: Mapping) -> Flag:
+    """A row of ``quality_flags`` as the :class:`Flag` the quality stage judged."""
+    def number(x):
+        return None if x is None or (isinstance(x, float) and math.isnan(x)) else float(x)
+
+    band = number(row["value_lo"]) is not None or number(row["value_hi"]) is not None
+    value = (number(row["value_lo"]), number(row["value_hi"])) if band else number(row["value"])
+    source = row["source"] if row["source"] == "measured" else f"predicted:{row.get('model_version') or ANALYTICAL}"
+    return Flag(row["check_name"], row["status"], value, (number(row["limit_lo"]), number(row["limit_hi"])),
+                row["unit"], source, row["reason"] or "")
 
 
 def choose_report(reports: pd.DataFrame, report_id: int | None) -> pd.Series:
@@ -137,10 +192,11 @@ def iso_class(product: Product, rack: RackGeometry) -> float:
 
 def build_view(info: dict, product: Product, reports: pd.DataFrame, values: pd.DataFrame,
                runs: pd.DataFrame, read_run, report_of_run: dict[int, int | None],
-               stored: pd.DataFrame | None = None) -> GearSetView:
+               stored: pd.DataFrame | None = None, quality: dict | None = None) -> GearSetView:
     """Assemble a gear set from its rows (``read_run(series_path)`` reads one run's samples, or a
     stored prediction's); ``stored``: the compute stage's predictions of these runs, used where they
-    exist, the analytical model computed here where they do not."""
+    exist, the analytical model computed here where they do not; ``quality``: the quality stage's
+    ``iso_class`` and ``flags`` of the gear set, where it stored them."""
     latest = runs.sort_values("started_at").groupby("test").tail(1)
     # The rack-drive run's report first: diagnosis and the gear-set plots read that run.
     ordered = sorted(latest.itertuples(), key=lambda r: r.test != "rack_drive")
@@ -159,9 +215,12 @@ def build_view(info: dict, product: Product, reports: pd.DataFrame, values: pd.D
                                                                   for c in CHECK_CHANNEL.values() if c in frame})
         if ANALYTICAL not in view.predictions:
             view.predictions[ANALYTICAL] = align(view.measured(), analytical(product, rack, kin))
+            view.computed.add(ANALYTICAL)
         views[row.test] = view
+    quality = quality or {}
+    extra = {"stored_flags": quality["flags"]} if quality.get("flags") is not None else {}
     return GearSetView(info, product, report.to_dict(), cmm, rack, dict(sorted(views.items(), reverse=True)),
-                       iso_class(product, rack))
+                       quality.get("iso_class"), **extra)
 
 
 def _stored(store: Store, conn, run_ids: list[int]) -> pd.DataFrame | None:
@@ -169,6 +228,19 @@ def _stored(store: Store, conn, run_ids: list[int]) -> pd.DataFrame | None:
     if store.missing_tables(("predictions", "model_versions")):
         return None
     return queries.stored_predictions(conn, run_ids)
+
+
+def stored_quality(conn, serials: list[str]) -> dict[str, dict]:
+    """Serial -> the quality stage's ``iso_class`` (NaN: stored unknown) and ``flags`` of each judged
+    gear set; a gear set it has not judged is left out."""
+    flags = queries.stored_flags(conn, serials)
+    classes = queries.stored_classes_of(conn, serials)
+    out: dict[str, dict] = {}
+    for serial, part in flags.groupby("gear_set_serial"):
+        out[serial] = {"flags": part.reset_index(drop=True)}
+    for serial, value in classes.items():
+        out.setdefault(serial, {})["iso_class"] = math.nan if value is None else float(value)
+    return out
 
 
 def load_gear_set(store: Store, serial: str) -> GearSetView:
@@ -188,26 +260,26 @@ def load_gear_set(store: Store, serial: str) -> GearSetView:
         values = queries.cmm_values(conn, reports["id"].tolist())
         stored = _stored(store, conn, runs["id"].tolist())
         chosen = report_ids(conn, [serial])
+        quality = stored_quality(conn, [serial]).get(serial)
     products = store.products()
     if reports.empty or runs.empty or info["product_id"] not in products:
         missing = [what for what, ok in (("CMM report", not reports.empty), ("bench run", not runs.empty),
                                          ("product file", info["product_id"] in products)) if not ok]
         raise NotInStore(f"Gear set '{serial}' is in the store but has no {' and no '.join(missing)} yet.")
     return build_view(info, products[info["product_id"]], reports, values, runs, store.series.read_run, chosen,
-                      stored)
+                      stored, quality)
 
 
 def load_many(store: Store, serials: list[str]) -> list[GearSetView]:
-    """Several gear sets in a few queries (a night's production, a statistics selection).
-
-    Only the analytical prediction, computed here: it is the stored baseline's model, and two
-    milliseconds of numpy cost less than reading its Parquet file back.
-    """
+    """Several gear sets in a few queries (a night's production, a statistics selection), each with
+    its stored predictions and quality, as :func:`load_gear_set`."""
     with store.connect() as conn:
         runs = queries.latest_runs(conn, serials)
         reports = queries.cmm_reports(conn, runs["rack_serial"].unique().tolist())
         values = queries.cmm_values(conn, reports["id"].tolist())
         chosen = report_ids(conn, serials)
+        stored = _stored(store, conn, runs["id"].tolist())
+        quality = stored_quality(conn, serials)
     products = store.products()
     views = []
     for serial, mine in runs.groupby("gear_set_serial", sort=False):
@@ -217,7 +289,8 @@ def load_many(store: Store, serials: list[str]) -> list[GearSetView]:
             continue
         info = {"serial": serial, "rack_serial": first["rack_serial"], "product_id": first["product_id"]}
         views.append(build_view(info, products[first["product_id"]], racks,
-                                values[values["report_id"].isin(racks["id"])], mine, store.series.read_run, chosen))
+                                values[values["report_id"].isin(racks["id"])], mine, store.series.read_run, chosen,
+                                stored, quality.get(serial)))
     return views
 
 

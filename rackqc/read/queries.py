@@ -121,18 +121,20 @@ def _midnight(day: date) -> datetime:
 
 
 def gear_set_page(conn: Connection, filters: Filters, start: int, end: int,
-                  sort: Sequence[tuple[str, str]] = ()) -> tuple[pd.DataFrame, int]:
+                  sort: Sequence[tuple[str, str]] = (), extra: dict | None = None,
+                  default_order: Sequence = ()) -> tuple[pd.DataFrame, int]:
     """Rows ``start``..``end`` of the gear-set table and the number of matching gear sets.
 
-    sort: (column id, "asc" | "desc") pairs; ids outside :meth:`Population.columns` are ignored,
-    so a request can never name a column of its own.
+    sort: (column id, "asc" | "desc") pairs; ids outside :meth:`Population.columns` (and ``extra``,
+    more column id -> SQL expression) are ignored, so a request can never name a column of its own.
+    default_order: what the rows are ordered by when ``sort`` names nothing.
     """
     pop = Population.build()
-    cols = pop.columns()
+    cols = {**pop.columns(), **(extra or {})}
     where = filters.where(pop)
     start = max(int(start), 0)
     size = min(max(int(end) - start, 0), MAX_PAGE_ROWS)
-    order = [cols[c].desc() if d == "desc" else cols[c].asc() for c, d in sort if c in cols]
+    order = [cols[c].desc() if d == "desc" else cols[c].asc() for c, d in sort if c in cols] or list(default_order)
     stmt = (pop.select_from(*(col.label(name) for name, col in cols.items())).where(*where)
             .order_by(*order, m.GearSet.serial).offset(start).limit(size))
     rows = pd.DataFrame(conn.execute(stmt).mappings().all(), columns=list(cols))
@@ -427,3 +429,108 @@ def _as_date(value) -> date:
         return value
     return date.fromisoformat(str(value)[:10])
 
+
+
+# --- verdicts, classes and flags as the quality stage stored them (the pages judge nothing) ----
+
+#: A gear set's verdict from its stored measured flags: the worst check decides (fail < unknown < pass).
+VERDICT_RANK = {"fail": 0, "unknown": 1, "pass": 2}
+#: The verdict of a gear set the quality stage has not judged yet (no stored flag).
+NOT_JUDGED = "not judged"
+
+
+def verdict_columns() -> dict:
+    """Grid column id -> SQL expression: the stored verdict's rank (0 fail, 1 unknown, 2 pass, 3 not
+    judged) and the stored ISO 1328-1 class of the report the gear set was judged from.
+
+    Correlated on the gear set, each one lookup in an index (ix_quality_flags_gear_set_serial,
+    gear_set_quality's unique serial), so a sorted page stays a page.
+    """
+    fl, g, rq = m.QualityFlag, m.GearSetQuality, m.RackQuality
+    rank = case(*((fl.status == s, r) for s, r in VERDICT_RANK.items()), else_=1)
+    verdict = (select(func.min(rank)).where(fl.gear_set_serial == m.GearSet.serial, fl.source == "measured")
+               .correlate(m.GearSet).scalar_subquery())
+    iso = (select(rq.overall_class).join(g, g.cmm_report_id == rq.cmm_report_id)
+           .where(g.gear_set_serial == m.GearSet.serial).correlate(m.GearSet).scalar_subquery())
+    return {"verdict_rank": func.coalesce(verdict, len(VERDICT_RANK)), "iso_class": iso}
+
+
+def verdict_page(conn: Connection, filters: Filters, start: int, end: int,
+                 sort: Sequence[tuple[str, str]] = ()) -> tuple[pd.DataFrame, int]:
+    """:func:`gear_set_page` with each gear set's stored verdict (``verdict``), ISO class and failing
+    checks (``failing``: stored flags that are not a pass, worst first); failures first unless
+    ``sort`` says otherwise, then the latest tested."""
+    if not has_quality(conn):
+        rows, total = gear_set_page(conn, filters, start, end, sort)
+        return rows.assign(verdict=NOT_JUDGED, iso_class=None, failing=[[] for _ in range(len(rows))]), total
+    pop = Population.build()
+    extra = verdict_columns()
+    rows, total = gear_set_page(conn, filters, start, end, sort, extra,
+                                default_order=(extra["verdict_rank"].asc(), pop.rack.started_at.desc()))
+    names = {r: s for s, r in VERDICT_RANK.items()}
+    flags = stored_flags(conn, rows["serial"].tolist(), source="measured")
+    bad = flags[flags["status"] != "pass"].sort_values("status", key=lambda s: s.map(VERDICT_RANK))
+    failing = {serial: part.to_dict("records") for serial, part in bad.groupby("gear_set_serial")}
+    return rows.assign(verdict=[names.get(int(r), NOT_JUDGED) for r in rows["verdict_rank"]],
+                       failing=[failing.get(s, []) for s in rows["serial"]]), total
+
+
+FLAG_COLUMNS = ("gear_set_serial", "rack_serial", "check_name", "source", "status", "value", "value_lo", "value_hi",
+                "limit_lo", "limit_hi", "unit", "reason", "model_version_id", "bench_run_id", "cmm_report_id")
+
+
+def stored_flags(conn: Connection, serials: Sequence[str], source: str | None = None) -> pd.DataFrame:
+    """The quality stage's stored flags of the given gear sets (``source`` "measured" or "predicted",
+    or both), in :data:`CHECKS` order; an empty frame in a store without the quality tables."""
+    if not has_quality(conn):
+        return pd.DataFrame(columns=[*FLAG_COLUMNS, "model_version"])
+    fl, mv = m.QualityFlag, m.ModelVersion
+    stmt = (select(*(getattr(fl, c) for c in FLAG_COLUMNS), mv.name.label("model_version"))
+            .outerjoin(mv, mv.id == fl.model_version_id).where(fl.gear_set_serial.in_(list(serials))))
+    stmt = stmt.where(fl.source == source) if source else stmt
+    frame = pd.DataFrame(conn.execute(stmt).mappings().all(), columns=[*FLAG_COLUMNS, "model_version"])
+    order = {c: i for i, c in enumerate(CHECKS)}
+    return frame.sort_values(["gear_set_serial", "check_name"], key=lambda s: s.map(order) if s.name == "check_name"
+                             else s, ignore_index=True)
+
+
+def stored_rack_quality(conn: Connection, serial: str) -> dict | None:
+    """The stored ISO 1328-1 deviations and classes of the report gear set ``serial`` was judged
+    from (a ``rack_quality`` row and its ``cmm_report_id``), or None where nothing is stored."""
+    if not has_quality(conn):
+        return None
+    g, rq = m.GearSetQuality, m.RackQuality
+    row = conn.execute(select(rq).join(g, g.cmm_report_id == rq.cmm_report_id)
+                       .where(g.gear_set_serial == serial)).mappings().first()
+    return dict(row) if row is not None else None
+
+
+def version_run_errors(conn: Connection, serials: Sequence[str] | None = None, filters: Filters | None = None
+                       ) -> pd.DataFrame:
+    """Per stored model version and bench run of the selection: the stored model error of each channel
+    (``yoke_rms_um`` ...), the version's effects and ``params_source`` (baselines in sample, versions
+    with effects out of sample: docs/models.md). ``serials`` or ``filters`` narrow the gear sets."""
+    mv, p = m.ModelVersion, m.Prediction
+    stmt = (select(mv.name.label("version"), mv.model, mv.effects, mv.params_source, mv.created_at,
+                   p.gear_set_serial, p.bench_run_id, p.yoke_rms_um, p.roll_rms_deg, p.force_rms_N, p.torque_rms_Nm)
+            .join(p, (p.model_version_id == mv.id) & (p.status == "ok")).order_by(mv.created_at, mv.id))
+    if serials is not None:
+        stmt = stmt.where(p.gear_set_serial.in_(list(serials)))
+    if filters is not None:
+        pop = Population.build()
+        judged = pop.select_from(m.GearSet.serial, pinion=False).where(*filters.where(pop))
+        stmt = stmt.where(p.gear_set_serial.in_(judged))
+    columns = ["version", "model", "effects", "params_source", "created_at", "gear_set_serial", "bench_run_id",
+               "yoke_rms_um", "roll_rms_deg", "force_rms_N", "torque_rms_Nm"]
+    return pd.DataFrame(conn.execute(stmt).mappings().all(), columns=columns)
+
+
+def stored_classes_of(conn: Connection, serials: Sequence[str]) -> dict[str, int | None]:
+    """Serial -> the stored overall ISO 1328-1 class of the report each gear set was judged from
+    (None: stored as unknown); gear sets without a stored class are left out."""
+    if not has_quality(conn):
+        return {}
+    g, rq = m.GearSetQuality, m.RackQuality
+    stmt = (select(g.gear_set_serial, rq.overall_class).join(rq, rq.cmm_report_id == g.cmm_report_id)
+            .where(g.gear_set_serial.in_(list(serials))))
+    return {serial: value for serial, value in conn.execute(stmt)}

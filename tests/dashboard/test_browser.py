@@ -125,13 +125,17 @@ def _error_numbers(text: str) -> list[float]:
 
 def test_switching_on_the_hidden_effect_lowers_the_displayed_error(browser, app_url, serial):
     browser.get(f"{app_url}/diagnose?serial={serial}")
-    wait(browser, lambda d: "baseline model" in text_of(d, ids.DG_ERROR_TEXT), "the baseline error")
-    before = _error_numbers(text_of(browser, ids.DG_ERROR_TEXT))[0]
+    # The effect the diagnosis concludes missing starts ticked: the page opens with its error already lowered.
+    wait(browser, lambda d: "→" in text_of(d, ids.DG_ERROR_TEXT), "the error with the concluded effect on")
     assert "pinion_runout" in text_of(browser, ids.DG_MESSAGE)   # the diagnosis names the hidden effect
     switch = browser.find_element("css selector", f"#{ids.DG_SWITCHES} input[value='pinion_runout']")
-    switch.click()
-    wait(browser, lambda d: "→" in text_of(d, ids.DG_ERROR_TEXT), "the error with the effect switched on")
+    assert switch.is_selected()
     baseline, after = _error_numbers(text_of(browser, ids.DG_ERROR_TEXT))[:2]
+    switch.click()
+    wait(browser, lambda d: "baseline model" in text_of(d, ids.DG_ERROR_TEXT), "the baseline error")
+    before = _error_numbers(text_of(browser, ids.DG_ERROR_TEXT))[0]
+    switch.click()
+    wait(browser, lambda d: "→" in text_of(d, ids.DG_ERROR_TEXT), "the error with the effect switched on again")
     assert baseline == pytest.approx(before)
     assert after < 0.5 * before
     names = wait(browser, lambda d: (n := trace_names(d, ids.graph(ids.DG_ERROR))) and len(n) >= 2 and n,
@@ -169,7 +173,15 @@ def test_every_plot_exports_png_and_csv(browser, app_url, serial, tmp_path):
     import pandas as pd
 
     frame = pd.read_csv(csv)
-    # The full-resolution series the server kept, not the downsampled plot.
-    assert {"rack_position", "measured:yoke_position", "analytical:yoke_position"} <= set(frame.columns)
+    # The full-resolution series the server kept, not the downsampled plot, headed in words and units.
+    assert {"rack position [mm]", "measured yoke travel [µm]", "analytical yoke travel [µm]",
+            "measured rack roll [deg]"} <= set(frame.columns)
     assert len(frame) > 2 * 600
+    # Rounded to the channel's resolution (0.01 µm, 1e-5 deg): no float noise in the file.
+    raw = csv.read_text(encoding="utf-8").splitlines()[1:50]
+    header = csv.read_text(encoding="utf-8").splitlines()[0].split(",")
+    yoke, roll = header.index("measured yoke travel [µm]"), header.index("measured rack roll [deg]")
+    for line in raw:
+        cells = line.split(",")
+        assert len(cells[yoke].partition(".")[2]) <= 2 and len(cells[roll].partition(".")[2]) <= 5, line
     assert console_errors(browser) == []

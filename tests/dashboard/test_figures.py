@@ -91,7 +91,7 @@ def test_traces_figure_residual_is_measured_minus_model():
 
 def test_traces_figure_without_channels_says_so():
     fig = figures.traces_figure(pd.DataFrame({"rack_position": [0.0], "direction": [1]}), "GS-1")
-    assert "neither" in fig.layout.annotations[0].text
+    assert "records none of rack roll, yoke travel" in fig.layout.annotations[0].text
 
 
 def test_forces_figure_draws_the_band_as_magnitudes():
@@ -167,9 +167,14 @@ def test_diagnose_figures():
 
 
 def test_population_and_ladder_figures():
-    groups = [{"group": "EOL-1", "effects": [{"effect": "pinion_runout", "missing_share": 0.75}]}]
+    groups = [{"group": "EOL-1", "n_sets": 4, "effects": [{"effect": "pinion_runout", "missing_share": 0.25,
+                                                          "missing_count": 1}]},
+              {"group": "EOL-2", "n_sets": 4, "effects": [{"effect": "pinion_runout", "missing_share": 0.75,
+                                                          "missing_count": 3}]}]
     fig = figures.population_figure(groups, "station")
-    assert list(fig.data[0].y) == [75.0]
+    assert list(fig.data[0].y) == [25.0, 75.0]
+    # The station missing the effect most often comes first, each bar says how many gear sets it holds.
+    assert list(fig.layout.xaxis.categoryarray) == ["EOL-2 (n = 4)", "EOL-1 (n = 4)"]
     assert_units_on_every_axis(fig)
     errors = pd.DataFrame([(0, "analytical", "A", "yoke", 4.0), (1, "analytical + pinion_runout", "A", "yoke", 1.0),
                            (0, "analytical", "B", "yoke", 6.0), (1, "analytical + pinion_runout", "B", "yoke", 1.2)],

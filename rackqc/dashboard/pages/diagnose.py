@@ -10,23 +10,26 @@ import dash_ag_grid as dag
 from dash import Input, Output, State, callback, dcc, html, no_update
 
 from rackqc.dashboard import figures, ids
-from rackqc.dashboard.components import graph_card, message, page_header
+from rackqc.dashboard.components import gear_set_links, graph_card, message, page_header, serial_in_url, url_sink
 from rackqc.dashboard.context import gear_set_view, session_cache, store
+from rackqc.domain.channels import CHANNELS as BENCH_CHANNELS
 from rackqc.read import queries
 from rackqc.read.gearset import NotInStore, load_selection
 
 dash.register_page(__name__, path="/diagnose", name="Diagnose", title="rackqc · Diagnose", order=2)
 
-CHANNELS = [{"label": " yoke travel", "value": "yoke_position"}, {"label": " rack roll", "value": "rack_roll"},
-            {"label": " rack force", "value": "rack_force"}]
+CHANNELS = [{"label": f" {BENCH_CHANNELS[c].label}", "value": c}
+            for c in ("yoke_position", "rack_roll", "rack_force")]
 CANDIDATE_COLUMNS = [
     {"field": "effect", "headerName": "Effect", "width": 150},
-    {"field": "missing", "headerName": "Missing?", "width": 100},
-    {"field": "explained_pct", "headerName": "Explains (% of structure)", "width": 190},
+    {"field": "missing", "headerName": "Missing?", "width": 100, "tooltipField": "why"},
+    {"field": "why", "headerName": "Why (the selection's rule)", "width": 330, "tooltipField": "why"},
+    {"field": "explained_pct", "headerName": "Would explain (% of structure)", "width": 200},
     {"field": "delta_bic", "headerName": "ΔBIC", "width": 90},
     {"field": "channels", "headerName": "Channels", "width": 110},
-    {"field": "plausible", "headerName": "Plausible", "width": 150},
-    {"field": "parameters", "headerName": "Fitted parameters", "flex": 1, "minWidth": 300},
+    {"field": "plausible", "headerName": "Plausible", "width": 200, "tooltipField": "plausible"},
+    {"field": "parameters", "headerName": "Fitted parameters", "flex": 1, "minWidth": 300,
+     "tooltipField": "parameters"},
 ]
 #: Gear sets diagnosed for a population at most (about a third of a second each).
 POPULATION_LIMIT = 60
@@ -55,13 +58,17 @@ def layout(serial: str = "", **_query):
                      className="control"),
         ], className="controls"),
         html.Div(id=ids.DG_MESSAGE),
+        html.Div(id=ids.DG_LINKS),
         dcc.Store(id=ids.DG_STATE),
+        dcc.Store(id=ids.DG_REQUEST),
+        url_sink(ids.DG_STATE),
         html.Div([
             html.H4("Candidate effects, ranked (from the rack-drive run)"),
+            # Every candidate visible (a dozen rows at most): no rows hidden in a scrolled box.
             dag.AgGrid(id=ids.DG_CANDIDATES, columnDefs=CANDIDATE_COLUMNS, rowData=[],
-                       defaultColDef={"resizable": True, "sortable": True}, style={"height": "260px"},
-                       dashGridOptions={"domLayout": "normal"}),
-            html.H4("Switch effects on or off"),
+                       defaultColDef={"resizable": True, "sortable": True}, style={"height": None},
+                       dashGridOptions={"domLayout": "autoHeight", "tooltipShowDelay": 200}),
+            html.H4("Switch effects on or off (the ones the diagnosis concluded missing start ticked)"),
             dcc.Checklist(id=ids.DG_SWITCHES, options=[{"label": f" {n}", "value": n} for n in _effect_names()],
                           value=[], inline=True, className="switches"),
             html.Div(id=ids.DG_ERROR_TEXT, className="error-text"),
@@ -85,29 +92,48 @@ def layout(serial: str = "", **_query):
     ])
 
 
-@callback(Output(ids.DG_MESSAGE, "children"), Output(ids.DG_CANDIDATES, "rowData"),
-          Output(ids.DG_SWITCHES, "value"), Output(ids.DG_STATE, "data"),
+@callback(Output(ids.DG_MESSAGE, "children", allow_duplicate=True), Output(ids.DG_LINKS, "children"),
+          Output(ids.DG_REQUEST, "data"),
           Input(ids.DG_GO, "n_clicks"), Input(ids.DG_SERIAL, "n_submit"), State(ids.DG_SERIAL, "value"),
-          State(ids.SESSION, "data"), background=True,
-          running=[(Output(ids.DG_MESSAGE, "children"), message("Diagnosing: fitting every known effect…"), None)])
-def run_diagnosis(_clicks, _submit, serial, session):
-    from rackqc.read import diagnosis
-
+          State(ids.SESSION, "data"), prevent_initial_call="initial_duplicate")
+def check_serial(_clicks, _submit, serial, session):
+    """The serial checked in a plain callback, the gear set loaded once for the session: a typo is
+    answered at once, not after a background job has started (about 5 s on a busy server)."""
     serial = (serial or "").strip()
     if not serial:
-        return message("Type a gear-set serial and press Diagnose.", "info"), [], [], None
+        return message("Type a gear-set serial and press Diagnose.", "info"), None, None
     try:
-        view = gear_set_view(session, serial)
+        gear_set_view(session, serial)
     except NotInStore as exc:
-        return message(str(exc), "error"), [], [], None
+        return message(str(exc), "error"), None, None
+    return (message(f"Diagnosing gear set {serial}: fitting every known effect…"),
+            gear_set_links(serial, "/diagnose"), {"serial": serial})
+
+
+@callback(Output(ids.DG_MESSAGE, "children"), Output(ids.DG_CANDIDATES, "rowData"),
+          Output(ids.DG_SWITCHES, "value"), Output(ids.DG_STATE, "data"),
+          Input(ids.DG_REQUEST, "data"), State(ids.SESSION, "data"), background=True, prevent_initial_call=True,
+          running=[(Output(ids.DG_GO, "disabled"), True, False)])
+def run_diagnosis(request, session):
+    from rackqc.read import diagnosis
+
+    if not request:
+        return no_update, [], [], None
+    serial = request["serial"]
+    view = gear_set_view(session, serial)
     if diagnosis.TEST not in view.runs:
         return message(f"Gear set {serial} has no rack-drive run to diagnose.", "error"), [], [], None
     report = session_cache().get(session, ("diagnosis", serial), lambda: diagnosis.diagnosis_report(view))
     missing = ", ".join(report["missing"]) or "none of the known effects"
-    text = (f"Gear set {serial}: the diagnosis concludes missing: {missing}. Switch an effect on below to refit "
-            "the prediction with it and see the out-of-sample error before and after.")
+    text = (f"Gear set {serial}: the diagnosis concludes missing: {missing} (computed now from the stored "
+            "measurement and prediction: the night stores no diagnosis yet). Those effects are switched on below; "
+            "untick or tick effects to refit and see the out-of-sample error before and after.")
     rows = diagnosis.candidates_table(report).to_dict("records")
-    return message(text, "info"), rows, [], {"serial": serial}
+    ticked = [e for e in report["missing"] if e in _effect_names()]
+    return message(text, "info"), rows, ticked, {"serial": serial}
+
+
+serial_in_url(ids.DG_STATE)
 
 
 @callback(Output(ids.graph(ids.DG_ERROR), "figure"), Output(ids.graph(ids.DG_ANGLE), "figure"),
@@ -125,18 +151,18 @@ def switch_effects(state, effects, channel, session):
     switched = session_cache().get(session, ("switch", serial, tuple(effects)),
                                    lambda: diagnosis.switch(view, effects))
     if channel not in switched.rows:
-        blank = figures.empty_figure(f"the rack-drive run has no {figures.LABELS[channel]}")
+        blank = figures.empty_figure(f"the rack-drive run has no {figures.word(channel)}")
         return figures.error_figure(switched.oos_before, switched.oos_after, switched.effects), blank, blank, ""
     domain = diagnosis.angle_domain(view, switched, channel)
     short = diagnosis.SHORT[channel]
     before, after = switched.oos_before[short], switched.oos_after[short]
-    unit = figures.UNITS[channel]
+    unit, name = figures.unit(channel), figures.word(channel)
     if switched.effects:
         change = 100 * (after - before) / before if before else 0.0
-        text = (f"Out-of-sample {figures.LABELS[channel]} error: {before:.3g} {unit} without effects → "
+        text = (f"Out-of-sample {name} error: {before:.3g} {unit} without effects → "
                 f"{after:.3g} {unit} with {', '.join(switched.effects)} ({change:+.0f} %).")
     else:
-        text = f"Out-of-sample {figures.LABELS[channel]} error of the baseline model: {before:.3g} {unit}."
+        text = f"Out-of-sample {name} error of the baseline model: {before:.3g} {unit}."
     return (figures.error_figure(switched.oos_before, switched.oos_after if switched.effects else None,
                                  switched.effects),
             figures.angle_figure(domain["angle"], domain["before"], domain["after"], domain["averages"], channel),

@@ -9,18 +9,23 @@ import dash
 from dash import Input, Output, State, callback, clientside_callback, dcc, html, no_update
 
 from rackqc.dashboard import figures, ids
-from rackqc.dashboard.components import after_drawn, graph_card, message, page_header
+from rackqc.dashboard.components import (after_drawn, flag_limit, flag_summary, flag_value, gear_set_links,
+                                         graph_card, message, page_header, serial_in_url, url_sink)
 from rackqc.dashboard.context import gear_set_view, session_cache
+from rackqc.domain.channels import BenchTest, CHECKS
+from rackqc.pipeline.quality.flags import CHECK_CHANNEL
 from rackqc.read import gearset
 from rackqc.read.gearset import MULTIBODY, WITH_EFFECTS, GearSetView, NotInStore
 
 dash.register_page(__name__, path="/gear-set", name="Gear set", title="rackqc · Gear set", order=1)
 
-TESTS = [{"label": " rack drive (both strokes)", "value": "rack_drive"},
-         {"label": " pinion drive", "value": "pinion_drive"}]
+TESTS = [{"label": " rack drive (both strokes)", "value": BenchTest.RACK_DRIVE.value},
+         {"label": f" {BenchTest.PINION_DRIVE.label}", "value": BenchTest.PINION_DRIVE.value}]
+#: How a check's limit is drawn on its channel's plot (figures.traces_figure's ``limits``).
+LIMIT_KIND = {"yoke_clearance": "pp", "rack_roll": "pp", "rack_force": "band", "pinion_torque": "band"}
 
 
-def layout(serial: str = "", **_query):
+def layout(serial: str = "", test: str = "", **_query):
     return html.Div([
         page_header("Gear set", "One gear set's bench test against the models' prediction from its rack's CMM "
                                 "report, the residual, its forces against their limits, the CMM per tooth "
@@ -31,13 +36,17 @@ def layout(serial: str = "", **_query):
                                 placeholder="e.g. GS26-00001", autoComplete="off")], className="control"),
             html.Button("Show", id=ids.GS_GO, className="primary"),
             html.Div([html.Label("Bench test"),
-                      dcc.RadioItems(id=ids.GS_TEST, options=TESTS, value="rack_drive", inline=True)],
+                      dcc.RadioItems(id=ids.GS_TEST, options=TESTS, inline=True,
+                                     value=test if test in {t["value"] for t in TESTS} else "rack_drive")],
                      className="control"),
             dcc.Checklist(id=ids.GS_MULTIBODY, options=[{"label": " add the multibody model (a few seconds)",
                                                          "value": MULTIBODY}], value=[]),
         ], className="controls"),
         html.Div(id=ids.GS_MESSAGE),
+        html.Div(id=ids.GS_BADGE),
+        html.Div(id=ids.GS_LINKS),
         html.Div(id=ids.GS_HEADER),
+        url_sink(ids.GS_STATE),
         html.Div(id=ids.GS_MULTIBODY_STATUS),
         dcc.Store(id=ids.GS_STATE),
         dcc.Store(id=ids.GS_DRAWN),
@@ -45,7 +54,8 @@ def layout(serial: str = "", **_query):
         dcc.Store(id=ids.GS_MODELS),
         graph_card(ids.GS_TRACES, figures.empty_figure("choose a gear set"),
                    "Predictions are shifted by one constant per channel: the bench's yoke and roll zeros are "
-                   "arbitrary. Zoom in for full resolution (the server sends at most 600 points per trace and stroke)."),
+                   "arbitrary, so a peak-to-peak limit is drawn from each stroke's lowest measured value. Zoom in "
+                   "for full resolution (the server sends at most 600 points per trace and stroke)."),
         html.Div([graph_card(ids.GS_FORCES, figures.empty_figure("")),
                   html.Div([html.H4("Quality flags"), html.Div(id=ids.GS_FLAGS)], className="card")],
                  className="row"),
@@ -60,7 +70,7 @@ def traces(session, view: GearSetView, test: str, x_range=None):
     key = f"traces:{view.info['serial']}:{test}:{','.join(run.predictions)}"
     frame = session_cache().get(session, ("export", key), lambda: gearset.run_frame(run))
     title = f"{view.info['serial']}, {test.replace('_', ' ')} on {run.station} at {run.started_at:%Y-%m-%d %H:%M}"
-    figure = figures.traces_figure(frame, title, x_range=x_range, export=key)
+    figure = figures.traces_figure(frame, title, x_range=x_range, export=key, test=test, limits=plot_limits(view))
     # Same gear set and test, same view: a zoom survives the traces the slower models add.
     return figure.update_layout(uirevision=f"{view.info['serial']}:{test}")
 
@@ -75,63 +85,86 @@ def forces(view: GearSetView):
     return figures.forces_figure(frames, limits)
 
 
-def _value(flag) -> str:
-    if flag.value is None:
-        return "—"
-    if isinstance(flag.value, tuple):
-        return f"{flag.value[0]:.4g} … {flag.value[1]:.4g}"
-    return f"{flag.value:.4g}"
-
-
-def _limit(flag) -> str:
-    lo, hi = flag.limit
-    return f"≤ {hi:g}" if lo is None else f"{lo:g} … {hi:g}"
+def plot_limits(view: GearSetView) -> dict[str, tuple]:
+    """Channel -> the limit its judged check was held against, for figures.traces_figure."""
+    out = {}
+    for flag in view.judged():
+        if flag.check in LIMIT_KIND:
+            lo, hi = flag.limit
+            out[CHECK_CHANNEL[flag.check]] = ("pp", hi) if LIMIT_KIND[flag.check] == "pp" else ("band", (lo, hi))
+    return out
 
 
 def flags_table(view: GearSetView) -> html.Table:
-    predicted = {f.check: f for f in view.flags(f"predicted:{gearset.ANALYTICAL}")}
+    predicted = {f.check: f for f in view.judged("predicted")}
     head = html.Tr([html.Th(t) for t in ("check", "measured", "value", "limit", "unit", "why",
                                          "analytical model says")])
     body = []
-    for f in view.flags():
+    for f in view.judged():
         p = predicted.get(f.check)
-        body.append(html.Tr([html.Td(f.check.replace("_", " ")), html.Td(f.status, className=f"status-{f.status}"),
-                             html.Td(_value(f)), html.Td(_limit(f)), html.Td(figures.UNITS.get(f.unit, f.unit)),
-                             html.Td(f.reason or "within the limit"),
-                             html.Td(f"{p.status} ({_value(p)})" if p else "—",
+        check = CHECKS.get(f.check)
+        body.append(html.Tr([html.Td(check.label if check else f.check),
+                             html.Td(f.status, className=f"status-{f.status}"),
+                             html.Td(flag_value(f)), html.Td(flag_limit(f)), html.Td(figures.unit(f.unit)),
+                             html.Td(f.reason or "within the limit", title=f.reason or None),
+                             html.Td(f"{p.status} ({flag_value(p)})" if p else "—",
                                      className=f"status-{p.status}" if p else "")]))
     return html.Table([html.Thead(head), html.Tbody(body)], className="flags")
+
+
+def badge(view: GearSetView) -> html.Div:
+    """PASS, FAIL or UNKNOWN first, with every check that is not a pass: its value against its limit."""
+    status = view.verdict()
+    bad = [f for f in view.judged() if f.status != "pass"]
+    details = [html.Li(flag_summary(f) + (f": {f.reason}" if f.reason else ""), className=f"status-{f.status}")
+               for f in bad]
+    if status == "pass":
+        words = f"every check of the {len(view.judged())} passes"
+    else:
+        words = f"{len(bad)} check{'s' if len(bad) != 1 else ''} not passed"
+    return html.Div([html.Span(status.upper(), className=f"badge badge-{status}", id=ids.GS_VERDICT),
+                     html.Span(f"Gear set {view.info['serial']}: {words}.", className="badge-text"),
+                     html.Ul(details, className="badge-checks") if details else None],
+                    className=f"verdict verdict-{status}")
 
 
 def header(view: GearSetView) -> html.Div:
     r = view.report
     iso = "unknown" if math.isnan(view.iso_class) else (">11" if view.iso_class >= 12 else f"{view.iso_class:g}")
-    return message(f"Gear set {view.info['serial']}: rack {view.info['rack_serial']}, pinion "
-                   f"{view.info.get('pinion_serial', '—')}, product {view.info['product_id']}; CMM report of "
-                   f"{r['measured_at']:%Y-%m-%d %H:%M} on {r.get('machine') or '—'} (batch {r.get('batch') or '—'}); "
-                   f"ISO 1328-1 class {iso}.", "info")
+    batch = r.get("batch") if isinstance(r.get("batch"), str) else "none in the report"
+    computed = view.computed()
+    text = (f"Rack {view.info['rack_serial']}, pinion {view.info.get('pinion_serial', '—')}, product "
+            f"{view.info['product_id']}; CMM report of {r['measured_at']:%Y-%m-%d %H:%M} on "
+            f"{r.get('machine') or '—'} (batch {batch}); ISO 1328-1 class {iso}.")
+    if computed:
+        return message(text + " Not stored by the night's stages, so computed by this page: "
+                       + ", ".join(computed) + ".", "warning")
+    return message(text + " Predictions, class and flags as the night's stages stored them.", "info")
 
 
 INPUTS = (Input(ids.GS_GO, "n_clicks"), Input(ids.GS_SERIAL, "n_submit"), Input(ids.GS_TEST, "value"),
           State(ids.GS_SERIAL, "value"), State(ids.SESSION, "data"))
 
 
-@callback(Output(ids.GS_MESSAGE, "children"), Output(ids.GS_HEADER, "children"),
-          Output(ids.graph(ids.GS_TRACES), "figure"), Output(ids.GS_STATE, "data"), *INPUTS)
+@callback(Output(ids.GS_MESSAGE, "children"), Output(ids.GS_BADGE, "children"), Output(ids.GS_LINKS, "children"),
+          Output(ids.GS_HEADER, "children"), Output(ids.graph(ids.GS_TRACES), "figure"),
+          Output(ids.GS_STATE, "data"), *INPUTS)
 def show(_clicks, _submit, test, serial, session):
-    """Measured against analytical first: the plot the page is for, as early as possible."""
+    """The verdict and measured against predicted first: what the page is for, as early as possible."""
     serial = (serial or "").strip()
     blank = figures.empty_figure("choose a gear set")
     if not serial:
         return (message("Type a gear-set serial and press Show, or open one from the Overview table.", "info"),
-                None, blank, None)
+                None, None, None, blank, None)
     try:
         view = gear_set_view(session, serial)
     except NotInStore as exc:
-        return message(str(exc), "error"), None, blank, None
-    return None, header(view), traces(session, view, test), {"serial": serial, "test": test}
+        return message(str(exc), "error"), None, None, None, blank, None
+    return (None, badge(view), gear_set_links(serial, "/gear-set"), header(view), traces(session, view, test),
+            {"serial": serial, "test": test})
 
 
+serial_in_url(ids.GS_STATE)
 after_drawn(ids.GS_DRAWN, ids.GS_TRACES, State(ids.GS_STATE, "data"))
 
 

@@ -10,29 +10,52 @@ import pandas as pd
 from dash import Input, Output, State, callback, dcc, html, no_update
 
 from rackqc.dashboard import figures, ids
-from rackqc.dashboard.components import after_drawn, graph_card, message, page_header
+from rackqc.dashboard.components import after_drawn, flag_summary, graph_card, message, page_header
 from rackqc.dashboard.context import session_cache, store
+from rackqc.domain.channels import CHANNELS, rounded
 from rackqc.read import queries
+from rackqc.read.gearset import stored_flag, verdict
 
 dash.register_page(__name__, path="/", name="Overview", title="rackqc · Overview", order=0)
 
 BLOCK_ROWS = 100
+#: Grid column -> (channel, what of it): numbers shown in the channel's unit, at its resolution.
+NUMBERS = {"yoke_pp_um": ("yoke_position", "pp"), "roll_pp_deg": ("rack_roll", "pp"),
+           "rack_force_max_N": ("rack_force", "max |·|"), "pinion_torque_max_Nm": ("pinion_torque", "max")}
+#: What the batch column says when a rack's report names none (ZEISS CALYPSO reports carry no batch).
+NO_BATCH = "— (not in the CMM report)"
+_VERDICT_STYLE = {"styleConditions": [
+    {"condition": f"params.value == '{v}'", "style": {"backgroundColor": c, "color": "white", "fontWeight": "bold"}}
+    for v, c in (("FAIL", figures.COLORS["fail"]), ("PASS", figures.COLORS["pass"]),
+                 ("UNKNOWN", figures.COLORS["unknown"]))]}
+
+
+def _number_column(field: str) -> dict:
+    channel, what = NUMBERS[field]
+    c = CHANNELS[channel]
+    return {"field": field, "headerName": f"{c.label} {what} ({c.symbol})", "width": 165, "type": "numericColumn"}
+
+
 COLUMNS = [
-    {"field": "serial", "headerName": "Gear set", "cellRenderer": "markdown", "pinned": "left", "width": 150},
+    # The verdict sorts by its rank (fail, unknown, pass, not judged): failures first by default.
+    {"field": "verdict_rank", "headerName": "Verdict", "width": 110, "pinned": "left",
+     "valueGetter": {"function": "params.data ? params.data.verdict : ''"}, "cellStyle": _VERDICT_STYLE},
+    {"field": "serial", "headerName": "Gear set", "cellRenderer": "markdown", "pinned": "left", "width": 150,
+     # A text filter on the serial: the search box sets it (filterModel), the server applies it.
+     "filter": "agTextColumnFilter", "filterParams": {"filterOptions": ["contains"], "maxNumConditions": 1}},
+    {"field": "failing_text", "headerName": "Failing checks (value, limit)", "width": 330, "sortable": False,
+     "tooltipField": "failing_reasons"},
+    {"field": "iso_class", "headerName": "ISO 1328-1 class", "width": 140, "type": "numericColumn"},
     {"field": "tested_at", "headerName": "Tested at", "width": 170},
     {"field": "station", "headerName": "Station", "width": 100},
-    {"field": "batch", "headerName": "Batch", "width": 90},
+    {"field": "batch", "headerName": "Batch", "width": 110, "tooltipField": "batch_note"},
     {"field": "product", "headerName": "Product", "width": 110},
     {"field": "rack_serial", "headerName": "Rack", "width": 130},
-    {"field": "yoke_pp_um", "headerName": "Yoke pp (µm)", "width": 130, "type": "numericColumn"},
-    {"field": "roll_pp_deg", "headerName": "Roll pp (deg)", "width": 130, "type": "numericColumn"},
-    {"field": "rack_force_max_N", "headerName": "Max |rack force| (N)", "width": 170, "type": "numericColumn"},
-    {"field": "pinion_torque_max_Nm", "headerName": "Max pinion torque (N·m)", "width": 190,
-     "type": "numericColumn"},
+    *(_number_column(f) for f in NUMBERS),
 ]
 
 
-def layout(**_query):
+def layout(serial: str = "", **_query):
     with store().connect() as conn:
         days = queries.test_days(conn)
         totals = queries.counts(conn)
@@ -59,12 +82,15 @@ def layout(**_query):
         graph_card(ids.OV_TREND),
         html.H3("All gear sets"),
         html.Div([dcc.Input(id=ids.OV_SEARCH, type="search", placeholder="Search serial, e.g. GS26-00012",
-                            debounce=True, autoComplete="off")], className="controls"),
+                            debounce=True, autoComplete="off", value=serial or "")], className="controls"),
         html.Div(id=ids.OV_SEARCH_MESSAGE),
+        html.P("Failures first, then unknown, then passes (click a header to sort otherwise). Hover a failing "
+               "check for the quality stage's full reason.", className="caption"),
         dag.AgGrid(id=ids.OV_GRID, columnDefs=COLUMNS, rowModelType="infinite",
                    defaultColDef={"sortable": True, "resizable": True, "filter": False},
                    dashGridOptions={"cacheBlockSize": BLOCK_ROWS, "maxBlocksInCache": 20, "rowHeight": 32,
-                                    "animateRows": False},
+                                    "animateRows": False, "tooltipShowDelay": 200},
+                   filterModel=_serial_filter(serial.strip()) if serial and serial.strip() else {},
                    style={"height": "520px"}),
     ])
 
@@ -80,10 +106,14 @@ def _kpi_row(totals: dict) -> list:
 
 
 def _verdicts(summary: pd.DataFrame) -> pd.Series:
-    """A gear set fails if any check fails, is unknown if any is unknown, else passes."""
+    """Each gear set's verdict from its stored checks (:func:`rackqc.read.gearset.verdict`)."""
     checks = summary.drop(columns=["serial", "model_error_um"])
-    return pd.Series(["fail" if (row == "fail").any() else "unknown" if (row == "unknown").any() else "pass"
-                      for _, row in checks.iterrows()], index=summary.index, dtype=object)
+    return pd.Series([verdict(s for s in row if isinstance(s, str)) for _, row in checks.iterrows()],
+                     index=summary.index, dtype=object)
+
+
+def _serial_filter(text: str) -> dict:
+    return {"serial": {"filterType": "text", "type": "contains", "filter": text}}
 
 
 @callback(Output(ids.OV_KPIS, "children"), Output(ids.graph(ids.OV_FLAGS), "figure"),
@@ -140,7 +170,7 @@ def search(text):
         return {}, None
     with store().connect() as conn:
         _, total = queries.gear_set_page(conn, queries.Filters(serial_contains=text), 0, 0)
-    model = {"serial": {"filterType": "text", "type": "contains", "filter": text}}
+    model = _serial_filter(text)
     if not queries.is_serial_text(text):
         return model, message(f"'{text}' is not a gear-set serial: serials are letters, digits, '-', '_' and '.' "
                               "(for example GS26-00012).", "error")
@@ -157,14 +187,31 @@ def rows(request):
     text = ((request.get("filterModel") or {}).get("serial") or {}).get("filter", "")
     sort = [(s["colId"], s["sort"]) for s in request.get("sortModel") or []]
     with store().connect() as conn:
-        frame, total = queries.gear_set_page(conn, queries.Filters(serial_contains=text),
-                                             request.get("startRow", 0), request.get("endRow", BLOCK_ROWS), sort)
-    frame["tested_at"] = frame["tested_at"].map(lambda t: "" if pd.isna(t) else pd.Timestamp(t).isoformat(" "))
+        frame, total = queries.verdict_page(conn, queries.Filters(serial_contains=text),
+                                            request.get("startRow", 0), request.get("endRow", BLOCK_ROWS), sort)
+    return {"rowData": grid_rows(frame), "rowCount": total}
+
+
+def grid_rows(frame: pd.DataFrame) -> list[dict]:
+    """:func:`queries.verdict_page`'s rows as the grid shows them: verdict in capitals, failing checks
+    in words with value and limit (the full reasons for the tooltip), numbers at their channel's
+    resolution, a blank batch said why."""
+    frame = frame.copy()
+    frame["tested_at"] = frame["tested_at"].map(lambda t: "" if pd.isna(t) else f"{pd.Timestamp(t):%Y-%m-%d %H:%M}")
     frame["serial"] = [f"[{s}](/gear-set?serial={s})" for s in frame["serial"]]
-    for column in ("yoke_pp_um", "roll_pp_deg", "rack_force_max_N", "pinion_torque_max_Nm"):
-        frame[column] = frame[column].astype(float).round(4)
-    records = frame.astype(object).where(frame.notna(), None).to_dict("records")
-    return {"rowData": records, "rowCount": total}
+    frame["verdict"] = [v.upper() if v != queries.NOT_JUDGED else v for v in frame["verdict"]]
+    flags = [[stored_flag(f) for f in failing] for failing in frame["failing"]]
+    frame["failing_text"] = ["; ".join(flag_summary(f) for f in fs) for fs in flags]
+    frame["failing_reasons"] = ["\n".join(f"{flag_summary(f)}: {f.reason}" for f in fs) or None for fs in flags]
+    frame["iso_class"] = [None if pd.isna(c) else (">11" if c >= 12 else int(c)) for c in frame["iso_class"]]
+    no_batch = frame["batch"].isna()
+    frame["batch_note"] = [("The rack's CMM report names no batch (ZEISS CALYPSO reports carry none)."
+                            if missing else None) for missing in no_batch]
+    frame["batch"] = frame["batch"].where(~no_batch, NO_BATCH)
+    for column, (channel, _) in NUMBERS.items():
+        frame[column] = [rounded(v, CHANNELS[channel].resolution) for v in frame[column].astype(float)]
+    frame = frame.drop(columns=["failing"])
+    return frame.astype(object).where(frame.notna(), None).to_dict("records")
 
 
 @callback(Output(ids.URL, "href", allow_duplicate=True), Input(ids.graph(ids.OV_WORST), "clickData"),

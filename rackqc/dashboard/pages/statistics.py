@@ -8,21 +8,27 @@ from datetime import date
 import dash
 import dash_ag_grid as dag
 import numpy as np
+import pandas as pd
 from dash import Input, Output, State, callback, dcc, html
 
 from rackqc.dashboard import figures, ids
 from rackqc.dashboard.components import graph_card, message, page_header
 from rackqc.dashboard.context import session_cache, store
+from rackqc.domain.channels import CMM_CHARACTERISTICS, Quantity, rounded, symbol
 from rackqc.read import queries
 
 dash.register_page(__name__, path="/statistics", name="Statistics", title="rackqc · Statistics", order=4)
 
+#: The capability a process must reach (the usual 1.33); a lower Cp or Cpk is highlighted.
+CAPABILITY_TARGET = 1.33
+_LOW = {"cpk-low": f"params.value !== null && params.value < {CAPABILITY_TARGET}"}
 CAPABILITY_COLUMNS = [
-    {"field": "kind", "headerName": "Characteristic"}, {"field": "unit", "headerName": "Unit"},
+    {"field": "characteristic", "headerName": "Characteristic", "minWidth": 190},
+    {"field": "unit", "headerName": "Unit"},
     {"field": "n", "headerName": "Values"}, {"field": "mean", "headerName": "Mean deviation"},
     {"field": "std", "headerName": "Std deviation"}, {"field": "lower", "headerName": "Lower tol."},
-    {"field": "upper", "headerName": "Upper tol."}, {"field": "cp", "headerName": "Cp"},
-    {"field": "cpk", "headerName": "Cpk"},
+    {"field": "upper", "headerName": "Upper tol."}, {"field": "cp", "headerName": "Cp", "cellClassRules": _LOW},
+    {"field": "cpk", "headerName": f"Cpk (target {CAPABILITY_TARGET})", "cellClassRules": _LOW},
 ]
 
 
@@ -50,8 +56,10 @@ def layout(**_query):
         html.Div([graph_card(ids.ST_YIELD, figures.empty_figure("grading racks…")),
                   graph_card(ids.ST_CHECKS, figures.empty_figure("judging gear sets…"))], className="row"),
         graph_card(ids.ST_CAPABILITY, figures.empty_figure("")),
+        # Six characteristics: every row shown, none hidden in a scrolled box.
         dag.AgGrid(id=ids.ST_CAPABILITY_TABLE, columnDefs=CAPABILITY_COLUMNS, rowData=[],
-                   defaultColDef={"resizable": True, "sortable": True, "flex": 1}, style={"height": "260px"}),
+                   defaultColDef={"resizable": True, "sortable": True, "flex": 1}, style={"height": None},
+                   dashGridOptions={"domLayout": "autoHeight"}),
     ])
 
 
@@ -68,8 +76,20 @@ def capability(start, end, batch, station):
     with store().connect() as conn:
         moments = queries.capability(conn, _filters(start, end, batch, station))
     table = figures.capability_table(moments)
-    rows = table.drop(columns=["mean_square"]).round(4).replace([np.inf, -np.inf], None)
-    return figures.capability_figure(table), rows.astype(object).where(rows.notna(), None).to_dict("records")
+    return figures.capability_figure(table, CAPABILITY_TARGET), capability_rows(table)
+
+
+def capability_rows(table: pd.DataFrame) -> list[dict]:
+    """The capability table as the grid shows it: plant words, displayed units, deviations at the
+    characteristic's resolution, Cp and Cpk to two decimals (infinite for a constant: None)."""
+    rows = []
+    for r in table.to_dict("records"):
+        kind = CMM_CHARACTERISTICS.get(r["kind"]) or Quantity(r["kind"], r["kind"], str(r["unit"]))
+        row = {"characteristic": kind.label, "unit": symbol(str(r["unit"])), "n": int(r["n"])}
+        row |= {k: rounded(float(r[k]), kind.resolution) for k in ("mean", "std", "lower", "upper")}
+        row |= {k: rounded(float(r[k]), 0.01) if np.isfinite(r[k]) else None for k in ("cp", "cpk")}
+        rows.append({k: (None if isinstance(v, float) and np.isnan(v) else v) for k, v in row.items()})
+    return rows
 
 
 @callback(Output(ids.graph(ids.ST_YIELD), "figure"), Output(ids.graph(ids.ST_CHECKS), "figure"),
