@@ -78,3 +78,25 @@ def trace_names(driver, component_id) -> list[str]:
 def console_errors(driver) -> list[str]:
     """Browser console messages of level SEVERE since the last call."""
     return [e["message"] for e in driver.get_log("browser") if e["level"] == "SEVERE"]
+
+
+# --- waiting for a page and reading it ---------------------------------------------------------
+
+TIMEOUT_S = 120
+
+
+def wait(driver, condition, what: str, timeout: float = TIMEOUT_S):
+    from selenium.webdriver.support.ui import WebDriverWait
+
+    return WebDriverWait(driver, timeout, poll_frequency=0.2).until(lambda d: condition(d), message=what)
+
+
+def text_of(driver, component_id) -> str:
+    return driver.execute_script("const e = document.getElementById(arguments[0]); return e ? e.innerText : '';",
+                                 dom_id(component_id))
+
+
+def idle(driver) -> bool:
+    """No loading spinner left: every callback of the page, background ones included, has answered."""
+    return driver.execute_script("return !document.querySelector('.dash-spinner, .dash-spinner-container, "
+                                 ".dash-default-spinner, .dash-dot-spinner, .dash-graph-spinner');")

@@ -9,7 +9,8 @@ import pytest
 
 from rackqc.dashboard import ids
 
-from headless import CHROMEDRIVER, CHROMIUM, console_errors, dom_id, trace_names
+from headless import CHROMEDRIVER, CHROMIUM, console_errors, dom_id, idle, text_of, trace_names, wait
+
 
 pytestmark = [pytest.mark.browser,
               pytest.mark.skipif(not (shutil.which(CHROMIUM) and shutil.which(CHROMEDRIVER)),
@@ -17,55 +18,6 @@ pytestmark = [pytest.mark.browser,
 
 PAGES = {"/": ids.graph(ids.OV_TREND), "/gear-set": ids.GS_MESSAGE, "/diagnose": ids.DG_MESSAGE,
          "/models": ids.graph(ids.MD_LADDER), "/statistics": ids.graph(ids.ST_CAPABILITY)}
-TIMEOUT_S = 120
-
-
-@pytest.fixture(scope="module")
-def app_url(plant_store, tmp_path_factory):
-    from rackqc.config import Settings
-    from rackqc.dashboard.app import create_app
-
-    from headless import serve_in_thread
-
-    app = create_app(Settings.load(data_dir=plant_store), cache_dir=tmp_path_factory.mktemp("dashboard-cache"))
-    with serve_in_thread(app) as url:
-        yield url
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from headless import chromium
-
-    with chromium() as driver:
-        yield driver
-
-
-@pytest.fixture(scope="module")
-def serial(plant_store):
-    from sqlalchemy import create_engine, text
-
-    engine = create_engine(f"sqlite:///{plant_store / 'rackqc.sqlite'}")
-    with engine.connect() as conn:
-        value = conn.execute(text("SELECT min(gear_set_serial) FROM bench_runs WHERE test = 'rack_drive'")).scalar()
-    engine.dispose()
-    return value
-
-
-def wait(driver, condition, what: str, timeout: float = TIMEOUT_S):
-    from selenium.webdriver.support.ui import WebDriverWait
-
-    return WebDriverWait(driver, timeout, poll_frequency=0.2).until(lambda d: condition(d), message=what)
-
-
-def text_of(driver, component_id) -> str:
-    return driver.execute_script("const e = document.getElementById(arguments[0]); return e ? e.innerText : '';",
-                                 dom_id(component_id))
-
-
-def idle(driver) -> bool:
-    """No loading spinner left: every callback of the page, background ones included, has answered."""
-    return driver.execute_script("return !document.querySelector('.dash-spinner, .dash-spinner-container, "
-                                 ".dash-default-spinner, .dash-dot-spinner, .dash-graph-spinner');")
 
 
 @pytest.mark.parametrize("path", list(PAGES))

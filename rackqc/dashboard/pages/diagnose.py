@@ -100,20 +100,20 @@ def check_serial(_clicks, _submit, serial, session):
     """The serial checked in a plain callback, the gear set loaded once for the session: a typo is
     answered at once, not after a background job has started (about 5 s on a busy server)."""
     serial = (serial or "").strip()
+    # No new request without a gear set: a background job started for nothing holds the next one up.
     if not serial:
-        return message("Type a gear-set serial and press Diagnose.", "info"), None, None
+        return message("Type a gear-set serial and press Diagnose.", "info"), None, no_update
     try:
         gear_set_view(session, serial)
     except NotInStore as exc:
-        return message(str(exc), "error"), None, None
+        return message(str(exc), "error"), None, no_update
     return (message(f"Diagnosing gear set {serial}: fitting every known effect…"),
             gear_set_links(serial, "/diagnose"), {"serial": serial})
 
 
 @callback(Output(ids.DG_MESSAGE, "children"), Output(ids.DG_CANDIDATES, "rowData"),
           Output(ids.DG_SWITCHES, "value"), Output(ids.DG_STATE, "data"),
-          Input(ids.DG_REQUEST, "data"), State(ids.SESSION, "data"), background=True, prevent_initial_call=True,
-          running=[(Output(ids.DG_GO, "disabled"), True, False)])
+          Input(ids.DG_REQUEST, "data"), State(ids.SESSION, "data"), background=True, prevent_initial_call=True)
 def run_diagnosis(request, session):
     from rackqc.read import diagnosis
 

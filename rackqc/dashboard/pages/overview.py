@@ -89,7 +89,9 @@ def layout(serial: str = "", **_query):
         dag.AgGrid(id=ids.OV_GRID, columnDefs=COLUMNS, rowModelType="infinite",
                    defaultColDef={"sortable": True, "resizable": True, "filter": False},
                    dashGridOptions={"cacheBlockSize": BLOCK_ROWS, "maxBlocksInCache": 20, "rowHeight": 32,
-                                    "animateRows": False, "tooltipShowDelay": 200},
+                                    "animateRows": False, "tooltipShowDelay": 200,
+                                    # Every column in the page (and its text searchable), not only those scrolled to.
+                                    "suppressColumnVirtualisation": True},
                    filterModel=_serial_filter(serial.strip()) if serial and serial.strip() else {},
                    style={"height": "520px"}),
     ])
