@@ -1,6 +1,7 @@
 """Dashboard speed in a real headless Chromium, against the issue's limits.
 
-    python benchmarks/bench_dashboard.py [--sets 100000] [--repeat 10] [--only gear-set|overview]
+    python benchmarks/bench_dashboard.py [--sets-per-night 2000] [--nights 365] [--repeat 10]
+                                         [--only gear-set|overview|pages]
 
 1. Gear-set page: a 12,000-sample rack-drive run (a generated plant's run
    resampled to twice its rate), from navigation start until the measured and
@@ -13,6 +14,14 @@
    navigation start until the trend and the first rows of the gear-set table
    are drawn. Limit 2 s. The night's verdicts come from a callback of their own
    and are timed separately (they are not needed to use the page).
+3. Every page over the same store (issue 17: ≤ 1.5 s warm, ≤ 3 s on a fresh session): Overview
+   (trend and the first rows, with their stored verdicts), Gear set (badge and traces of one of the
+   last night's gear sets, its stored analytical prediction read from Parquet), Diagnose (the page
+   and its serial checked; the diagnosis itself is computed, not stored, and timed on its own),
+   Models (the error-by-effect chart from the stored versions), Statistics (capability table and
+   yield). Fresh: a new Dash session each visit (the session cache cold); warm: the same session again.
+   The last night's gear sets are ingested-like rows with their series, predicted by the real compute
+   stage and judged by the real quality stage; the other nights carry prediction rows without series.
 
 Printed as ratios to the limits (< 1 passes): median, 95th percentile and worst visit, with
 the machine's load average before and after (browser and server share its cores).
@@ -42,6 +51,7 @@ from rackqc.dashboard.app import create_app
 from rackqc.db import models as m
 from rackqc.db.engine import make_engine, upgrade
 from rackqc.db.series import SeriesStore
+from rackqc.pipeline.compute import compute, versions_for
 from rackqc.pipeline.quality.run import run_quality
 from rackqc.pipeline.stages import run_ingest
 from rackqc.sample_data.plant import generate_plant
@@ -51,8 +61,12 @@ from headless import chromium, dom_id, serve_in_thread
 
 GEAR_SET_LIMIT_S = 1.5
 OVERVIEW_LIMIT_S = 2.0
+#: Issue 17: every page warm, and on a fresh session, with 2,000 gear sets a day for a year stored.
+WARM_LIMIT_S = 1.5
+FRESH_LIMIT_S = 3.0
 SAMPLES = 12_000
-SETS_PER_NIGHT = 120
+SETS_PER_NIGHT = 2000
+NIGHTS = 365
 
 _DRAWN = """
 const h = document.getElementById(arguments[0]);
@@ -139,8 +153,9 @@ def bench_gear_set(driver, work: Path, repeat: int) -> tuple[list[float], list[f
 
 # --- 2. overview over a large store -------------------------------------------------------------
 
-def large_store(work: Path, n_sets: int, demo: Path) -> Path:
-    """``n_sets`` gear sets in SQLite; the last night's with the CMM values and series of a real plant."""
+def large_store(work: Path, n_sets: int, demo: Path, per_night: int = SETS_PER_NIGHT) -> Path:
+    """``n_sets`` gear sets in SQLite, ``per_night`` a night; the last night's with the CMM values and
+    series of a real plant, predicted and judged by the real stages; every run a stored prediction."""
     data = work / "large"
     settings = Settings.load(data_dir=data)
     engine = make_engine(settings.db_url)
@@ -165,8 +180,10 @@ def large_store(work: Path, n_sets: int, demo: Path) -> Path:
         serials = [f"GS-{i:07d}" for i in range(n_sets)]
         racks = [f"RK-{i:07d}" for i in range(n_sets)]
         # Counted so that the last night, the one the overview opens on, is a full one.
-        shift = -n_sets % SETS_PER_NIGHT
-        when = [start + timedelta(days=(i + shift) // SETS_PER_NIGHT, minutes=7 * ((i + shift) % SETS_PER_NIGHT))
+        shift = -n_sets % per_night
+        # A night's production spread over its 24 hours.
+        step_min = 24 * 60 / per_night
+        when = [start + timedelta(days=(i + shift) // per_night, minutes=step_min * ((i + shift) % per_night))
                 for i in range(n_sets)]
         conn.execute(insert(m.Rack), [{"serial": r, "product_id": product["id"]} for r in racks])
         conn.execute(insert(m.GearSet), [{"serial": s, "rack_serial": r, "pinion_serial": "PN" + s[2:],
@@ -189,21 +206,34 @@ def large_store(work: Path, n_sets: int, demo: Path) -> Path:
                              "series_path": f"gear_set={s}/{Path(t['series_path']).name}", "source_file": "bench",
                              "ingest_id": 1})
         conn.execute(insert(m.BenchRun), rows)
-        night = range(n_sets - SETS_PER_NIGHT, n_sets)
+        night = range(n_sets - per_night, n_sets)
         values = template_values.drop(columns=["id"])
         conn.execute(insert(m.CmmValue), [dict(v, report_id=i + 1) for i in night
                                           for v in values.to_dict("records")])
     engine.dispose()
     demo_series = Settings.load(data_dir=demo).series_root
-    for i in range(n_sets - SETS_PER_NIGHT, n_sets):
+    for i in range(n_sets - per_night, n_sets):
         folder = settings.series_root / f"gear_set={serials[i]}"
         folder.mkdir(parents=True, exist_ok=True)
         for t in template_runs.values():
             shutil.copy(demo_series / t["series_path"], folder / Path(t["series_path"]).name)
-    # The night's flags and classes, stored by the quality stage as rackqc nightly would: the
-    # overview's night panel reads them.
+    # The night predicted by the compute stage and judged by the quality stage, as rackqc nightly
+    # would: the pages read what they stored. Earlier nights: prediction rows without series.
     engine = make_engine(settings.db_url)
-    run_quality(engine, SeriesStore(settings.series_root), serials[-SETS_PER_NIGHT:])
+    series = SeriesStore(settings.series_root)
+    compute(engine, series, versions_for("analytical")[0], serials[-per_night:])
+    run_quality(engine, series, serials[-per_night:])
+    with engine.begin() as conn:
+        version = conn.execute(select(m.ModelVersion.id).where(m.ModelVersion.name == "analytical")).scalar_one()
+        error = rng.gamma(4.0, 1.5, len(rows) - 2 * per_night)
+        conn.execute(insert(m.Prediction), [
+            {"model_version_id": version, "bench_run_id": r["id"], "gear_set_serial": r["gear_set_serial"],
+             "cmm_report_id": None, "status": "ok", "input_hash": "0" * 64, "series_path": None,
+             "yoke_rms_um": float(e) if r["test"] == "rack_drive" else None,
+             "roll_rms_deg": 0.002 * float(e) if r["test"] == "rack_drive" else None,
+             "force_rms_N": float(e) if r["test"] == "rack_drive" else None,
+             "torque_rms_Nm": 0.005 * float(e) if r["test"] == "pinion_drive" else None, "computed_at": now}
+            for r, e in zip(rows[:len(rows) - 2 * per_night], error)])
     engine.dispose()
     return data
 
@@ -220,14 +250,17 @@ return k && k.innerText.includes('pass') ? performance.now() : null;
 """
 
 
-def bench_overview(driver, work: Path, n_sets: int, repeat: int
-                   ) -> tuple[list[float], list[float], float, list[float]]:
+def year_store(work: Path, n_sets: int, per_night: int) -> tuple[Path, float]:
+    """:func:`large_store` from a freshly generated two-gear-set plant, and the seconds it took."""
     demo = work / "demo"
     generate_plant(work / "demo-plant", n_sets=2, seed=5)
     run_ingest(work / "demo-plant" / "inbox", demo, None)
     t0 = time.perf_counter()
-    data = large_store(work, n_sets, demo)
-    built = time.perf_counter() - t0
+    data = large_store(work, n_sets, demo, per_night)
+    return data, time.perf_counter() - t0
+
+
+def bench_overview(driver, data: Path, work: Path, repeat: int) -> tuple[list[float], list[float], list[float]]:
     app = create_app(Settings.load(data_dir=data), cache_dir=work / "cache-ov")
     ready, night, cpus = [], [], []
     with serve_in_thread(app) as url:
@@ -239,7 +272,69 @@ def bench_overview(driver, work: Path, n_sets: int, repeat: int
             ready.append(wait_ms(driver, _OVERVIEW_READY, dom_id(ids.graph(ids.OV_TREND)), ids.OV_GRID) / 1000)
             cpus.append(cpu_seconds(driver) - cpu)
             night.append(wait_ms(driver, _NIGHT_READY, ids.OV_KPIS, timeout_s=120) / 1000)
-    return ready, night, built, cpus
+    return ready, night, cpus
+
+
+# --- 3. every page, fresh and warm ----------------------------------------------------------------
+
+def _text_ready(component_id: str, needle: str) -> str:
+    return (f"const e = document.getElementById({component_id!r}); "
+            f"return e && e.innerText.includes({needle!r}) ? performance.now() : null;")
+
+
+_GRAPH_READY = """
+const h = document.getElementById(arguments[0]);
+const p = h && h.querySelector('.js-plotly-plot');
+return p && p.data && p.data.length && p.querySelectorAll('.trace').length ? performance.now() : null;
+"""
+_GRID_READY = """
+const g = document.getElementById(arguments[0]);
+return g && Array.from(g.querySelectorAll('.ag-row')).some(r => r.innerText.trim()) ? performance.now() : null;
+"""
+
+
+def page_checks(serial: str) -> dict[str, tuple[str, list]]:
+    """Page -> (path, [(what it waits for, script, args)]): the page is ready when all are."""
+    return {
+        "overview": ("/", [(_GRAPH_READY, [dom_id(ids.graph(ids.OV_TREND))]), (_GRID_READY, [ids.OV_GRID])]),
+        "gear set": (f"/gear-set?serial={serial}", [(_text_ready(ids.GS_VERDICT, ""), []),
+                                                     (_GRAPH_READY, [dom_id(ids.graph(ids.GS_TRACES))])]),
+        "diagnose (page, serial checked)": (f"/diagnose?serial={serial}",
+                                            [(_text_ready(ids.DG_LINKS, serial), [])]),
+        "diagnose (the diagnosis, computed)": (f"/diagnose?serial={serial}", [(_GRID_READY, [ids.DG_CANDIDATES])]),
+        "models": (f"/models?serial={serial}", [(_GRAPH_READY, [dom_id(ids.graph(ids.MD_VERSIONS + "-ladder"))]),
+                                               (_text_ready(ids.MD_SERIAL, serial), [])]),
+        "statistics": ("/statistics", [(_GRID_READY, [ids.ST_CAPABILITY_TABLE]),
+                                       (_GRAPH_READY, [dom_id(ids.graph(ids.ST_YIELD))])]),
+    }
+
+
+def visit_s(driver, url: str, checks: list, fresh: bool) -> float:
+    """Seconds from navigation start until every check holds (fresh: a new Dash session)."""
+    if fresh:
+        fresh_visit(driver, url)
+    else:
+        driver.get("about:blank")
+        driver.get(url)
+    return max(wait_ms(driver, script, *args, timeout_s=120) for script, args in checks) / 1000
+
+
+def bench_pages(driver, data: Path, work: Path, repeat: int) -> dict[str, dict[str, list[float]]]:
+    """Per page, the fresh-session and warm visits (seconds)."""
+    engine = make_engine(Settings.load(data_dir=data).db_url)
+    with engine.connect() as conn:
+        serial = conn.execute(select(m.QualityFlag.gear_set_serial).order_by(m.QualityFlag.id.desc())).scalar()
+    engine.dispose()
+    app = create_app(Settings.load(data_dir=data), cache_dir=work / "cache-pages")
+    out: dict[str, dict[str, list[float]]] = {}
+    with serve_in_thread(app) as url:
+        for name, (path, checks) in page_checks(serial).items():
+            visit_s(driver, url + path, checks, fresh=True)        # assets into the browser cache
+            fresh = [visit_s(driver, url + path, checks, fresh=True) for _ in range(repeat)]
+            visit_s(driver, url + path, checks, fresh=False)       # this session's caches filled
+            warm = [visit_s(driver, url + path, checks, fresh=False) for _ in range(repeat)]
+            out[name] = {"fresh": fresh, "warm": warm}
+    return out
 
 
 def report(name: str, times: list[float], limit: float, load_before: float, cpus: list[float] = ()) -> None:
@@ -259,27 +354,37 @@ def report(name: str, times: list[float], limit: float, load_before: float, cpus
 
 def main() -> None:
     parser = argparse.ArgumentParser()
-    parser.add_argument("--sets", type=int, default=100_000)
+    parser.add_argument("--sets-per-night", type=int, default=SETS_PER_NIGHT)
+    parser.add_argument("--nights", type=int, default=NIGHTS)
     parser.add_argument("--repeat", type=int, default=10)
-    parser.add_argument("--only", choices=["gear-set", "overview"], default=None)
+    parser.add_argument("--only", choices=["gear-set", "overview", "pages"], default=None)
     args = parser.parse_args()
+    n_sets = args.sets_per_night * args.nights
     work = Path(tempfile.mkdtemp(prefix="rackqc-bench-dashboard-"))
     try:
         # A laptop screen's window: what is drawn beyond it costs software rasterising here, not a user.
         with chromium(height=900) as driver:
-            if args.only != "overview":
+            if args.only in (None, "gear-set"):
                 load = os.getloadavg()[0]
                 times, cpus = bench_gear_set(driver, work, args.repeat)
                 report(f"gear-set page, {SAMPLES:,}-sample run", times, GEAR_SET_LIMIT_S, load, cpus)
             if args.only == "gear-set":
                 return
-            load = os.getloadavg()[0]
-            ready, night, built, cpus = bench_overview(driver, work, args.sets, args.repeat)
-            print(f"(store of {args.sets:,} gear sets written in {built:.1f} s)")
-            report(f"overview over {args.sets:,} gear sets (trend + first table rows)", ready, OVERVIEW_LIMIT_S, load,
-                   cpus)
-            report(f"overview: the night's {SETS_PER_NIGHT} verdicts (a callback of their own, after the trend)", night, OVERVIEW_LIMIT_S,
-                   load)
+            data, built = year_store(work, n_sets, args.sets_per_night)
+            print(f"(store of {n_sets:,} gear sets, {args.sets_per_night:,} a night for {args.nights} nights, "
+                  f"written in {built:.1f} s)")
+            if args.only in (None, "overview"):
+                load = os.getloadavg()[0]
+                ready, night, cpus = bench_overview(driver, data, work, args.repeat)
+                report(f"overview over {n_sets:,} gear sets (trend + first table rows)", ready, OVERVIEW_LIMIT_S,
+                       load, cpus)
+                report(f"overview: the night's {args.sets_per_night} verdicts (a callback of their own, after the "
+                       "trend)", night, OVERVIEW_LIMIT_S, load)
+            if args.only in (None, "pages"):
+                load = os.getloadavg()[0]
+                for name, visits in bench_pages(driver, data, work, args.repeat).items():
+                    report(f"{name}, fresh session", visits["fresh"], FRESH_LIMIT_S, load)
+                    report(f"{name}, warm", visits["warm"], WARM_LIMIT_S, load)
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

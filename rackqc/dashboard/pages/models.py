@@ -68,7 +68,10 @@ def _versions():
                        "part of `rackqc nightly`) stores them.", "warning")
     with store().connect() as conn:
         table = queries.model_version_errors(conn)
-        errors = queries.version_run_errors(conn)
+        days = queries.test_days(conn, 1)
+        # The latest night's gear sets: a distribution per version, not every run of the year in pandas.
+        night = queries.Filters(day_from=days[0], day_to=days[0]) if days else queries.Filters()
+        errors = queries.version_run_errors(conn, filters=night)
     if table.empty:
         return message("Model versions exist but none has a prediction yet.", "warning")
     with_effects = (errors["effects"].map(len) > 0).any()
@@ -77,6 +80,7 @@ def _versions():
             if with_effects else
             "Only baselines are stored: `rackqc compute --effects pinion_runout` (for example) stores a version "
             "with effects, scored out of sample, and it appears here.")
+    note = f"Gear sets tested on {days[0] if days else '—'} (the latest night). " + note
     return html.Div([
         graph_card(ids.MD_VERSIONS + "-ladder", figures.ladder_figure(stored_ladder(errors), error_name="stored RMS"), note),
         graph_card(ids.MD_VERSIONS + "-chart", figures.versions_figure(table)),
