@@ -329,6 +329,7 @@ def bench_pages(driver, data: Path, work: Path, repeat: int) -> dict[str, dict[s
     out: dict[str, dict[str, list[float]]] = {}
     with serve_in_thread(app) as url:
         for name, (path, checks) in page_checks(serial).items():
+            print(f"  timing {name} …", file=sys.stderr, flush=True)
             visit_s(driver, url + path, checks, fresh=True)        # assets into the browser cache
             fresh = [visit_s(driver, url + path, checks, fresh=True) for _ in range(repeat)]
             visit_s(driver, url + path, checks, fresh=False)       # this session's caches filled
@@ -356,9 +357,14 @@ def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--sets-per-night", type=int, default=SETS_PER_NIGHT)
     parser.add_argument("--nights", type=int, default=NIGHTS)
+    parser.add_argument("--sets", type=int, default=None,
+                        help="gear sets in all (benchmarks/run.sh's QUICK size), instead of a night's times nights")
     parser.add_argument("--repeat", type=int, default=10)
     parser.add_argument("--only", choices=["gear-set", "overview", "pages"], default=None)
     args = parser.parse_args()
+    if args.sets is not None:
+        args.sets_per_night = min(args.sets_per_night, args.sets)
+        args.nights = max(1, args.sets // args.sets_per_night)
     n_sets = args.sets_per_night * args.nights
     work = Path(tempfile.mkdtemp(prefix="rackqc-bench-dashboard-"))
     try:

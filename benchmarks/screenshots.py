@@ -2,9 +2,12 @@
 
     python benchmarks/screenshots.py [--out docs/img]
 
-Runs the demo's nightly job into a temporary folder, serves the dashboard from
-this process, and photographs each page in headless Chromium once it has
-settled (the Diagnose page with the hidden effect switched on).
+Runs the demo's nightly job into a temporary folder, stores the model version
+with the demo's hidden effect (``rackqc compute --effects pinion_runout``) so the
+Models page has an error-by-effect chart to read, serves the dashboard from this
+process, and photographs each page in headless Chromium once it has settled: the
+Overview, the gear set that fails (its badge), the Diagnose page of a gear set
+(its concluded effects switched on) and the Models page of the same gear set.
 """
 
 from __future__ import annotations
@@ -16,15 +19,23 @@ import tempfile
 import time
 from pathlib import Path
 
+from sqlalchemy import text as sql
+
 from rackqc.cli.demo import run_demo
 from rackqc.config import Settings
 from rackqc.dashboard import ids
 from rackqc.dashboard.app import create_app
+from rackqc.db.engine import make_engine
+from rackqc.db.series import SeriesStore
+from rackqc.pipeline.compute import compute
+from rackqc.pipeline.compute.effects import effects_version
+from rackqc.pipeline.compute.versions import baseline
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))  # the browser helpers live with the tests
 from headless import chromium, dom_id, serve_in_thread, trace_names
 
 SERIAL = "GS26-00002"
+HIDDEN = ["pinion_runout"]
 WIDTH = 1400
 _IDLE = ("return !document.querySelector('.dash-spinner, .dash-spinner-container, .dash-default-spinner, "
          ".dash-graph-spinner') && !document.title.startsWith('Updating');")
@@ -68,30 +79,35 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="rackqc-screenshots-"))
     try:
         run_demo(work / "data")
-        app = create_app(Settings.load(data_dir=work / "data"), cache_dir=work / "cache")
+        settings = Settings.load(data_dir=work / "data")
+        engine = make_engine(settings.db_url)
+        compute(engine, SeriesStore(settings.series_root), [effects_version(baseline("analytical"), HIDDEN)])
+        with engine.connect() as conn:
+            failing = conn.execute(sql("SELECT min(gear_set_serial) FROM quality_flags WHERE source = 'measured' "
+                                       "AND status = 'fail'")).scalar() or SERIAL
+        engine.dispose()
+        app = create_app(settings, cache_dir=work / "cache")
         with serve_in_thread(app) as url, chromium(width=WIDTH, height=1000) as driver:
             driver.get(url + "/")
             until(driver, lambda d: "pass" in text(d, ids.OV_KPIS))
             settle(driver)
             photograph(driver, args.out / "dashboard-overview.png")
 
-            driver.get(f"{url}/gear-set?serial={SERIAL}")
+            driver.get(f"{url}/gear-set?serial={failing}")
             until(driver, lambda d: any(n.startswith("analytical + effects")
                                         for n in trace_names(d, ids.graph(ids.GS_TRACES))))
             settle(driver)
             photograph(driver, args.out / "dashboard-gear-set.png")
 
             driver.get(f"{url}/diagnose?serial={SERIAL}")
-            until(driver, lambda d: "baseline model" in text(d, ids.DG_ERROR_TEXT))
-            driver.find_element("css selector", f"#{ids.DG_SWITCHES} input[value='pinion_runout']").click()
-            until(driver, lambda d: "→" in text(d, ids.DG_ERROR_TEXT))
+            until(driver, lambda d: "→" in text(d, ids.DG_ERROR_TEXT))   # the concluded effects start ticked
             driver.find_element("id", ids.DG_POP_RUN).click()
             until(driver, lambda d: "diagnosed" in text(d, ids.DG_POP_STATUS))
             settle(driver)
             photograph(driver, args.out / "dashboard-diagnose.png")
 
-            driver.get(url + "/models")
-            until(driver, lambda d: "effects added in order" in text(d, ids.MD_STATUS), timeout_s=300)
+            driver.get(f"{url}/models?serial={SERIAL}")
+            until(driver, lambda d: trace_names(d, ids.graph(ids.MD_VERSIONS + "-ladder")))
             settle(driver)
             photograph(driver, args.out / "dashboard-models.png")
 
