@@ -95,9 +95,10 @@ def capability_rows(table: pd.DataFrame) -> list[dict]:
 @callback(Output(ids.graph(ids.ST_YIELD), "figure"), Output(ids.graph(ids.ST_CHECKS), "figure"),
           Output(ids.ST_STATUS, "children"),
           Input(ids.ST_DAYS, "start_date"), Input(ids.ST_DAYS, "end_date"), Input(ids.ST_BATCH, "value"),
-          Input(ids.ST_STATION, "value"), State(ids.SESSION, "data"), background=True,
-          running=[(Output(ids.ST_STATUS, "children"), message("Counting classes and flags…"), None)])
+          Input(ids.ST_STATION, "value"), State(ids.SESSION, "data"))
 def quality(start, end, batch, station, session):
+    """Stored classes and flags counted in SQL: a plain callback, since a background job's process
+    costs more to start (and risks the fork-in-SQLite hang, docs/dashboard.md) than the reads."""
     filters = _filters(start, end, batch, station)
 
     def compute():
