@@ -193,3 +193,8 @@ def shown(value: float | None, resolution: float) -> str:
         return "—"
     decimals = max(0, -math.floor(math.log10(resolution))) if resolution > 0 else 6
     return f"{rounded(float(value), resolution):.{decimals}f}"
+
+
+def compound_symbol(unit: str) -> str:
+    """:func:`symbol` of each part of a compound unit code: 'um/s' -> 'µm/s', 'N*m/deg' -> 'N·m/deg'."""
+    return "/".join(symbol(part) for part in unit.split("/"))

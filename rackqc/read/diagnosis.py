@@ -13,6 +13,7 @@ from typing import Callable, Sequence
 import numpy as np
 import pandas as pd
 
+from rackqc.domain.channels import compound_symbol
 from rackqc.pipeline.diagnose import (
     RunData,
     diagnose,
@@ -121,7 +122,7 @@ def candidates_table(report: dict) -> pd.DataFrame:
     threshold = report.get("method", {}).get("threshold", DELTA_BIC_THRESHOLD)
     for c in report["candidates"]:
         units = c.get("units", {})
-        params = ", ".join(f"{k} = {v:.3g} {units.get(k, '')}".strip() for k, v in c["params"].items()
+        params = ", ".join(f"{k} = {v:.3g} {compound_symbol(units.get(k, ''))}".strip() for k, v in c["params"].items()
                            if v is not None)
         rows.append({"effect": c["effect"], "channels": c["channel"],
                      "missing": "yes" if c["effect"] in report["missing"] else "no",

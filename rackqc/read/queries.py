@@ -122,16 +122,16 @@ def _midnight(day: date) -> datetime:
 
 def gear_set_page(conn: Connection, filters: Filters, start: int, end: int,
                   sort: Sequence[tuple[str, str]] = (), extra: dict | None = None,
-                  default_order: Sequence = ()) -> tuple[pd.DataFrame, int]:
+                  default_order: Sequence = (), where: Sequence = ()) -> tuple[pd.DataFrame, int]:
     """Rows ``start``..``end`` of the gear-set table and the number of matching gear sets.
 
     sort: (column id, "asc" | "desc") pairs; ids outside :meth:`Population.columns` (and ``extra``,
     more column id -> SQL expression) are ignored, so a request can never name a column of its own.
-    default_order: what the rows are ordered by when ``sort`` names nothing.
+    default_order: what the rows are ordered by when ``sort`` names nothing; where: more conditions.
     """
     pop = Population.build()
     cols = {**pop.columns(), **(extra or {})}
-    where = filters.where(pop)
+    where = [*filters.where(pop), *where]
     start = max(int(start), 0)
     size = min(max(int(end) - start, 0), MAX_PAGE_ROWS)
     order = [cols[c].desc() if d == "desc" else cols[c].asc() for c, d in sort if c in cols] or list(default_order)
@@ -444,7 +444,8 @@ def verdict_columns() -> dict:
     judged) and the stored ISO 1328-1 class of the report the gear set was judged from.
 
     Correlated on the gear set, each one lookup in an index (ix_quality_flags_gear_set_serial,
-    gear_set_quality's unique serial), so a sorted page stays a page.
+    gear_set_quality's unique serial) per row of the page. Not for ORDER BY: sorting by them
+    evaluates them for every gear set (2.5 s over 60,000); :func:`verdict_page` pages by bucket.
     """
     fl, g, rq = m.QualityFlag, m.GearSetQuality, m.RackQuality
     rank = case(*((fl.status == s, r) for s, r in VERDICT_RANK.items()), else_=1)
@@ -455,18 +456,47 @@ def verdict_columns() -> dict:
     return {"verdict_rank": func.coalesce(verdict, len(VERDICT_RANK)), "iso_class": iso}
 
 
+def _with_status(*statuses: str):
+    """Serials of the gear sets with a stored measured flag of one of ``statuses`` (a subquery that
+    walks ix_quality_flags_check_source_status: a few failures, not every gear set)."""
+    fl = m.QualityFlag
+    return select(fl.gear_set_serial).where(fl.check_name.in_(CHECKS), fl.source == "measured",
+                                            fl.status.in_(statuses), fl.gear_set_serial.is_not(None))
+
+
+def _failures_first(conn: Connection, filters: Filters, start: int, end: int, extra: dict
+                    ) -> tuple[pd.DataFrame, int]:
+    """Rows start..end of the gear sets that failed, then those unknown, then the rest, each bucket
+    newest serial first: one indexed page per bucket the window touches, never a sort of them all."""
+    failed, unsure = _with_status("fail"), _with_status("unknown")
+    buckets = [[m.GearSet.serial.in_(failed)],
+               [m.GearSet.serial.in_(unsure), m.GearSet.serial.not_in(failed)],
+               [m.GearSet.serial.not_in(_with_status("fail", "unknown"))]]
+    frames, seen = [], 0   # seen: gear sets in the buckets before this one
+    for where in buckets:
+        lo = max(int(start) - seen, 0)   # this bucket's first row the window wants
+        hi = int(end) - seen             # one past its last (beyond its size: the page is shorter)
+        rows, n = gear_set_page(conn, filters, lo, max(hi, lo), extra=extra,
+                                default_order=(m.GearSet.serial.desc(),), where=where)
+        frames.append(rows)
+        seen += n
+    shown = [f for f in frames if not f.empty]
+    return (pd.concat(shown, ignore_index=True) if shown else frames[0]), seen
+
+
 def verdict_page(conn: Connection, filters: Filters, start: int, end: int,
                  sort: Sequence[tuple[str, str]] = ()) -> tuple[pd.DataFrame, int]:
     """:func:`gear_set_page` with each gear set's stored verdict (``verdict``), ISO class and failing
-    checks (``failing``: stored flags that are not a pass, worst first); failures first unless
-    ``sort`` says otherwise, then the latest tested."""
+    checks (``failing``: stored flags that are not a pass, worst first); failures first, then unknown,
+    then the rest (newest serial first in each) unless ``sort`` says otherwise."""
     if not has_quality(conn):
         rows, total = gear_set_page(conn, filters, start, end, sort)
         return rows.assign(verdict=NOT_JUDGED, iso_class=None, failing=[[] for _ in range(len(rows))]), total
-    pop = Population.build()
     extra = verdict_columns()
-    rows, total = gear_set_page(conn, filters, start, end, sort, extra,
-                                default_order=(extra["verdict_rank"].asc(), pop.rack.started_at.desc()))
+    known = {**Population.build().columns()}
+    asked = [(c, d) for c, d in sort if c in known]
+    rows, total = (gear_set_page(conn, filters, start, end, asked, extra) if asked
+                   else _failures_first(conn, filters, start, end, extra))
     names = {r: s for s, r in VERDICT_RANK.items()}
     flags = stored_flags(conn, rows["serial"].tolist(), source="measured")
     bad = flags[flags["status"] != "pass"].sort_values("status", key=lambda s: s.map(VERDICT_RANK))

@@ -159,6 +159,12 @@ def test_diagnose_puts_its_serial_in_the_url_and_answers_a_typo_at_once(browser,
     retype(box, serial)
     browser.find_element("id", ids.DG_GO).click()
     wait(browser, lambda d: query_serial(d) == serial, "the serial in the address bar")
+    params = wait(browser, lambda d: (p := grid_cells(d, ids.DG_CANDIDATES, "parameters")) and p, "the candidates")
+    # Units as the plant writes them, and every verdict with its reason.
+    assert any("e = " in p and "µm" in p for p in params) and not any(" um" in p for p in params)
+    reasons = grid_cells(browser, ids.DG_CANDIDATES, "why")
+    assert any(r.startswith("missing: ΔBIC") for r in reasons)
+    assert all(r.startswith(("missing", "not missing")) for r in reasons)
     wait(browser, idle, "the diagnosis done")
     assert console_errors(browser) == []
 

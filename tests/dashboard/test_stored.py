@@ -71,6 +71,16 @@ def test_verdict_page_puts_failures_first_with_their_checks(night):
     assert n == 1 and list(one["serial"]) == [rows["serial"][3]]
 
 
+def test_verdict_pages_tile_the_table_across_the_buckets(night):
+    """Windows of any size (the grid's blocks) put together give the one failures-first table."""
+    with night.connect() as conn:
+        whole, total = queries.verdict_page(conn, queries.Filters(), 0, 100)
+        for size in (1, 3):
+            tiles = [queries.verdict_page(conn, queries.Filters(), lo, lo + size) for lo in range(0, total, size)]
+            assert [s for rows, _ in tiles for s in rows["serial"]] == list(whole["serial"])
+            assert {n for _, n in tiles} == {total}
+
+
 def test_gear_set_view_reads_the_stored_prediction_class_and_flags(night):
     with night.connect() as conn:
         serial = queries.verdict_page(conn, queries.Filters(), 0, 1)[0]["serial"][0]

@@ -67,7 +67,8 @@ def layout(serial: str = "", **_query):
             # Every candidate visible (a dozen rows at most): no rows hidden in a scrolled box.
             dag.AgGrid(id=ids.DG_CANDIDATES, columnDefs=CANDIDATE_COLUMNS, rowData=[],
                        defaultColDef={"resizable": True, "sortable": True}, style={"height": None},
-                       dashGridOptions={"domLayout": "autoHeight", "tooltipShowDelay": 200}),
+                       dashGridOptions={"domLayout": "autoHeight", "tooltipShowDelay": 200,
+                                        "suppressColumnVirtualisation": True}),
             html.H4("Switch effects on or off (the ones the diagnosis concluded missing start ticked)"),
             dcc.Checklist(id=ids.DG_SWITCHES, options=[{"label": f" {n}", "value": n} for n in _effect_names()],
                           value=[], inline=True, className="switches"),

@@ -38,14 +38,17 @@ def _number_column(field: str) -> dict:
 
 COLUMNS = [
     # The verdict sorts by its rank (fail, unknown, pass, not judged): failures first by default.
-    {"field": "verdict_rank", "headerName": "Verdict", "width": 110, "pinned": "left",
+    # The table opens failures first (queries.verdict_page); verdict and class are not sortable
+    # columns: a sort by them would evaluate them for every gear set of the year.
+    {"field": "verdict_rank", "headerName": "Verdict", "width": 110, "pinned": "left", "sortable": False,
      "valueGetter": {"function": "params.data ? params.data.verdict : ''"}, "cellStyle": _VERDICT_STYLE},
     {"field": "serial", "headerName": "Gear set", "cellRenderer": "markdown", "pinned": "left", "width": 150,
      # A text filter on the serial: the search box sets it (filterModel), the server applies it.
      "filter": "agTextColumnFilter", "filterParams": {"filterOptions": ["contains"], "maxNumConditions": 1}},
     {"field": "failing_text", "headerName": "Failing checks (value, limit)", "width": 330, "sortable": False,
      "tooltipField": "failing_reasons"},
-    {"field": "iso_class", "headerName": "ISO 1328-1 class", "width": 140, "type": "numericColumn"},
+    {"field": "iso_class", "headerName": "ISO 1328-1 class", "width": 140, "type": "numericColumn",
+     "sortable": False},
     {"field": "tested_at", "headerName": "Tested at", "width": 170},
     {"field": "station", "headerName": "Station", "width": 100},
     {"field": "batch", "headerName": "Batch", "width": 110, "tooltipField": "batch_note"},
@@ -84,8 +87,8 @@ def layout(serial: str = "", **_query):
         html.Div([dcc.Input(id=ids.OV_SEARCH, type="search", placeholder="Search serial, e.g. GS26-00012",
                             debounce=True, autoComplete="off", value=serial or "")], className="controls"),
         html.Div(id=ids.OV_SEARCH_MESSAGE),
-        html.P("Failures first, then unknown, then passes (click a header to sort otherwise). Hover a failing "
-               "check for the quality stage's full reason.", className="caption"),
+        html.P("Failures first, then unknown, then passes, newest serial first (click a header to sort "
+               "otherwise). Hover a failing check for the quality stage's full reason.", className="caption"),
         dag.AgGrid(id=ids.OV_GRID, columnDefs=COLUMNS, rowModelType="infinite",
                    defaultColDef={"sortable": True, "resizable": True, "filter": False},
                    dashGridOptions={"cacheBlockSize": BLOCK_ROWS, "maxBlocksInCache": 20, "rowHeight": 32,
