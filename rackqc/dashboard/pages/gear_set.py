@@ -119,7 +119,7 @@ def badge(view: GearSetView) -> html.Div:
     details = [html.Li(flag_summary(f) + (f": {f.reason}" if f.reason else ""), className=f"status-{f.status}")
                for f in bad]
     if status == "pass":
-        words = f"every check of the {len(view.judged())} passes"
+        words = f"all {len(view.judged())} checks pass"
     else:
         words = f"{len(bad)} check{'s' if len(bad) != 1 else ''} not passed"
     return html.Div([html.Span(status.upper(), className=f"badge badge-{status}", id=ids.GS_VERDICT),
@@ -197,16 +197,22 @@ def more_models(_flags, extra, state, session):
     view = gear_set_view(session, serial)
     notes = []
     run = view.runs.get(diagnosis.TEST)
-    if run is not None and WITH_EFFECTS not in run.predictions:
+    # A model version with effects the compute stage stored is shown as it is: no fit of our own beside it.
+    stored_effects = [v for v in (run.predictions if run is not None else ()) if "+" in v and v != WITH_EFFECTS]
+    if stored_effects:
+        notes.append(f"stored model version{'s' if len(stored_effects) > 1 else ''} with effects: "
+                     + ", ".join(stored_effects))
+    elif run is not None and WITH_EFFECTS not in run.predictions:
         report = session_cache().get(session, ("diagnosis", serial), lambda: diagnosis.diagnosis_report(view))
         diagnosis.add_effects_prediction(view, report["missing"])
-        notes.append(f"effects found missing: {', '.join(report['missing']) or 'none'}")
+        notes.append(f"effects found missing: {', '.join(report['missing']) or 'none'} (fitted by this page: "
+                     "no stored model version has them)")
     if MULTIBODY in (extra or []):
         for run in view.runs.values():
             if MULTIBODY not in run.predictions:
                 run.predictions[MULTIBODY] = gearset.align(
                     run.measured(), gearset.multibody(view.product, view.rack, run.kinematics, run.test))
-        notes.append("multibody model added")
+        notes.append("multibody model computed by this page")
     session_cache().put(session, ("view", serial), view)
     models = {"serial": serial, "sources": sorted({s for r in view.runs.values() for s in r.predictions})}
     return models, message("; ".join(notes).capitalize() + ".", "info") if notes else None

@@ -51,7 +51,7 @@ COLUMNS = [
      "sortable": False},
     {"field": "tested_at", "headerName": "Tested at", "width": 170},
     {"field": "station", "headerName": "Station", "width": 100},
-    {"field": "batch", "headerName": "Batch", "width": 110, "tooltipField": "batch_note"},
+    {"field": "batch", "headerName": "Batch", "width": 200, "tooltipField": "batch_note"},
     {"field": "product", "headerName": "Product", "width": 110},
     {"field": "rack_serial", "headerName": "Rack", "width": 130},
     *(_number_column(f) for f in NUMBERS),
