@@ -1,7 +1,7 @@
 """Dashboard speed in a real headless Chromium, against the issue's limits.
 
     python benchmarks/bench_dashboard.py [--sets-per-night 2000] [--nights 365] [--repeat 10]
-                                         [--only gear-set|overview|pages]
+                                         [--only gear-set|overview|pages|queries] [--sets N]
 
 1. Gear-set page: a 12,000-sample rack-drive run (a generated plant's run
    resampled to twice its rate), from navigation start until the measured and
@@ -22,6 +22,9 @@
    yield). Fresh: a new Dash session each visit (the session cache cold); warm: the same session again.
    The last night's gear sets are ingested-like rows with their series, predicted by the real compute
    stage and judged by the real quality stage; the other nights carry prediction rows without series.
+4. The Overview grid's queries on their own (``--only queries``), against the warm limit: the
+   failures-first page by bucket, a deep page, the search, a sort, and the same page sorted by
+   verdict in SQL, which the buckets replace.
 
 Printed as ratios to the limits (< 1 passes): median, 95th percentile and worst visit, with
 the machine's load average before and after (browser and server share its cores).
@@ -353,6 +356,37 @@ def report(name: str, times: list[float], limit: float, load_before: float, cpus
         print(f"  CPU per visit, browser + server: median {statistics.median(cpus):.2f} s, worst {max(cpus):.2f} s")
 
 
+def bench_queries(data: Path, repeat: int) -> dict[str, list[float]]:
+    """The Overview grid's queries without a browser: seconds per call (the first call included)."""
+    from rackqc.read import queries
+    from rackqc.read.database import Store
+
+    store = Store(Settings.load(data_dir=data))
+    calls = {
+        "grid, failures first, rows 0-100": lambda c: queries.verdict_page(c, queries.Filters(), 0, 100),
+        "grid, failures first, rows 5,000-5,100": lambda c: queries.verdict_page(c, queries.Filters(), 5000, 5100),
+        "grid, search 'GS-00012'": lambda c: queries.verdict_page(c, queries.Filters(serial_contains="GS-00012"), 0,
+                                                                  100),
+        "grid, sorted by yoke travel pp": lambda c: queries.verdict_page(c, queries.Filters(), 0, 100,
+                                                                         [("yoke_pp_um", "desc")]),
+        "the same page sorted by verdict in SQL (what the buckets replace)": lambda c: queries.gear_set_page(
+            c, queries.Filters(), 0, 100, extra=queries.verdict_columns(),
+            default_order=(queries.verdict_columns()["verdict_rank"].asc(),)),
+        "model error per stored version": queries.model_version_errors,
+    }
+    out = {}
+    for name, call in calls.items():
+        times = []
+        for _ in range(repeat):
+            with store.connect() as conn:
+                t0 = time.perf_counter()
+                call(conn)
+                times.append(time.perf_counter() - t0)
+        out[name] = times
+    store.engine.dispose()
+    return out
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--sets-per-night", type=int, default=SETS_PER_NIGHT)
@@ -360,7 +394,7 @@ def main() -> None:
     parser.add_argument("--sets", type=int, default=None,
                         help="gear sets in all (benchmarks/run.sh's QUICK size), instead of a night's times nights")
     parser.add_argument("--repeat", type=int, default=10)
-    parser.add_argument("--only", choices=["gear-set", "overview", "pages"], default=None)
+    parser.add_argument("--only", choices=["gear-set", "overview", "pages", "queries"], default=None)
     args = parser.parse_args()
     if args.sets is not None:
         args.sets_per_night = min(args.sets_per_night, args.sets)
@@ -379,6 +413,10 @@ def main() -> None:
             data, built = year_store(work, n_sets, args.sets_per_night)
             print(f"(store of {n_sets:,} gear sets, {args.sets_per_night:,} a night for {args.nights} nights, "
                   f"written in {built:.1f} s)")
+            if args.only in (None, "queries"):
+                load = os.getloadavg()[0]
+                for name, times in bench_queries(data, args.repeat).items():
+                    report(f"{name} over {n_sets:,} gear sets", times, WARM_LIMIT_S, load)
             if args.only in (None, "overview"):
                 load = os.getloadavg()[0]
                 ready, night, cpus = bench_overview(driver, data, work, args.repeat)

@@ -97,7 +97,7 @@ def main() -> None:
             # The stored version with the hidden effect is drawn; the page fits none of its own beside it.
             until(driver, lambda d: any(n.startswith("analytical+")
                                         for n in trace_names(d, ids.graph(ids.GS_TRACES))))
-            until(driver, lambda d: "stored model version" in text(d, ids.GS_MULTIBODY_STATUS))
+            until(driver, lambda d: "stored model version" in text(d, ids.GS_MULTIBODY_STATUS).lower())
             settle(driver)
             photograph(driver, args.out / "dashboard-gear-set.png")
 
