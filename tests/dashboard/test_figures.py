@@ -226,3 +226,27 @@ def test_figure_frame_round_trips_plotted_data_with_axis_titles():
 
 def test_empty_figure_says_why():
     assert figures.empty_figure("no data").layout.annotations[0].text == "no data"
+
+
+def test_csv_export_heads_columns_with_words_and_units_and_rounds_to_the_resolution():
+    from rackqc.dashboard.export import plotted_export, series_export
+
+    frame = pd.DataFrame({"rack_position": [12.3456789], "direction": [1], "measured:yoke_position": [0.0132000001],
+                          "analytical:rack_roll": [0.013200000000000003], "measured:pinion_torque": [1.23456789]})
+    out = series_export(frame)
+    assert list(out.columns) == ["rack position [mm]", "direction", "measured yoke travel [µm]",
+                                 "analytical rack roll [deg]", "measured pinion torque [N·m]"]
+    assert out.iloc[0].tolist() == [12.346, 1, 0.01, 0.0132, 1.2346]
+    assert "0.013200000000000003" not in out.to_csv(index=False)
+    plotted = plotted_export(pd.DataFrame({"trace": ["a", "b"], "x": ["GS-1", 0.1 + 0.2], "y": [1 / 3, 2.0],
+                                           "x_axis": ["", ""], "y_axis": ["", ""]}))
+    assert plotted["x"].tolist() == ["GS-1", 0.3] and plotted["y"].tolist() == [0.333333, 2.0]
+
+
+def test_plant_words_and_units_come_from_the_one_table():
+    from rackqc.domain.channels import compound_symbol, rounded, shown
+
+    assert figures.label("HELIX_L") == "helix angle L (deg)" and figures.word("iso1328_grade") == "ISO 1328-1 class"
+    assert figures.unit("um") == "µm" and figures.unit("yoke") == "µm" and figures.unit("N*m") == "N·m"
+    assert compound_symbol("um/s") == "µm/s"
+    assert shown(40.7815, 0.01) == "40.78" and shown(None, 0.1) == "—" and rounded(0.013200000000000003, 1e-4) == 0.0132
