@@ -9,6 +9,7 @@ header (µm, N·m).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from enum import StrEnum
 
@@ -119,8 +120,6 @@ def series_column(source: str, channel_name: str) -> str:
 
 
 # --- display names of what is not a bench channel (appended: the CMM characteristics, the checks) ---
-
-import math  # noqa: E402  (appended with the functions that need it)
 
 @dataclass(frozen=True)
 class Quantity:

@@ -11,7 +11,6 @@ from rackqc.dashboard import ids
 
 from headless import CHROMEDRIVER, CHROMIUM, console_errors, dom_id, idle, text_of, trace_names, wait
 
-
 pytestmark = [pytest.mark.browser,
               pytest.mark.skipif(not (shutil.which(CHROMIUM) and shutil.which(CHROMEDRIVER)),
                                  reason="needs Debian's chromium and chromium-driver (scripts/run-tests.sh)")]

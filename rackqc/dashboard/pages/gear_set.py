@@ -9,10 +9,20 @@ import dash
 from dash import Input, Output, State, callback, clientside_callback, dcc, html, no_update
 
 from rackqc.dashboard import figures, ids
-from rackqc.dashboard.components import (after_drawn, flag_limit, flag_summary, flag_value, gear_set_links,
-                                         graph_card, message, page_header, serial_in_url, url_sink)
+from rackqc.dashboard.components import (
+    after_drawn,
+    flag_limit,
+    flag_summary,
+    flag_value,
+    gear_set_links,
+    graph_card,
+    message,
+    page_header,
+    serial_in_url,
+    url_sink,
+)
 from rackqc.dashboard.context import gear_set_view, session_cache
-from rackqc.domain.channels import BenchTest, CHECKS
+from rackqc.domain.channels import CHECKS, BenchTest
 from rackqc.pipeline.quality.flags import CHECK_CHANNEL
 from rackqc.read import gearset
 from rackqc.read.gearset import MULTIBODY, WITH_EFFECTS, GearSetView, NotInStore
