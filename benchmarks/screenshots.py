@@ -115,6 +115,10 @@ def main() -> None:
 
             driver.get(url + "/statistics")
             until(driver, lambda d: "graded" in text(d, ids.ST_STATUS))
+            # The capability grid grows to its rows: photograph once every row is there.
+            until(driver, lambda d: d.execute_script(
+                "return document.querySelectorAll('#' + arguments[0] + ' .ag-center-cols-container .ag-row')"
+                ".length >= 6;", ids.ST_CAPABILITY_TABLE))
             settle(driver)
             photograph(driver, args.out / "dashboard-statistics.png")
         print(f"screenshots in {args.out}")
