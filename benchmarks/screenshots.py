@@ -65,6 +65,10 @@ def text(driver, component_id) -> str:
 def photograph(driver, path: Path) -> None:
     height = driver.execute_script("return document.documentElement.scrollHeight")
     driver.set_window_size(WIDTH, min(height + 40, 4000))
+    # A grid with autoHeight lays its rows out again for the new window: measure once more.
+    time.sleep(1.0)
+    height = driver.execute_script("return document.documentElement.scrollHeight")
+    driver.set_window_size(WIDTH, min(height + 40, 4000))
     driver.execute_script("window.scrollTo(0, 0);")
     time.sleep(0.5)
     driver.save_screenshot(str(path))
