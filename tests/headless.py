@@ -80,7 +80,12 @@ def console_errors(driver) -> list[str]:
     return [e["message"] for e in driver.get_log("browser") if e["level"] == "SEVERE"]
 
 
-def wait_until(driver, condition, what: str, timeout: float):
+# --- waiting for a page and reading it ---------------------------------------------------------
+
+TIMEOUT_S = 120
+
+
+def wait(driver, condition, what: str, timeout: float = TIMEOUT_S):
     """``condition(driver)`` once it is truthy, polled every 0.2 s; TimeoutException naming ``what``."""
     from selenium.webdriver.support.ui import WebDriverWait
 
@@ -91,3 +96,9 @@ def text_of(driver, component_id) -> str:
     """The visible text of a component ('' while it is not on the page)."""
     return driver.execute_script("const e = document.getElementById(arguments[0]); return e ? e.innerText : '';",
                                  dom_id(component_id))
+
+
+def idle(driver) -> bool:
+    """No loading spinner left: every callback of the page, background ones included, has answered."""
+    return driver.execute_script("return !document.querySelector('.dash-spinner, .dash-spinner-container, "
+                                 ".dash-default-spinner, .dash-dot-spinner, .dash-graph-spinner');")

@@ -9,7 +9,7 @@ import pytest
 
 from rackqc.dashboard import ids
 
-from headless import CHROMEDRIVER, CHROMIUM, console_errors, dom_id, trace_names
+from headless import CHROMEDRIVER, CHROMIUM, console_errors, dom_id, idle, text_of, trace_names, wait
 
 pytestmark = [pytest.mark.browser,
               pytest.mark.skipif(not (shutil.which(CHROMIUM) and shutil.which(CHROMEDRIVER)),
@@ -17,55 +17,6 @@ pytestmark = [pytest.mark.browser,
 
 PAGES = {"/": ids.graph(ids.OV_TREND), "/gear-set": ids.GS_MESSAGE, "/diagnose": ids.DG_MESSAGE,
          "/models": ids.graph(ids.MD_LADDER), "/statistics": ids.graph(ids.ST_CAPABILITY)}
-TIMEOUT_S = 120
-
-
-@pytest.fixture(scope="module")
-def app_url(plant_store, tmp_path_factory):
-    from rackqc.config import Settings
-    from rackqc.dashboard.app import create_app
-
-    from headless import serve_in_thread
-
-    app = create_app(Settings.load(data_dir=plant_store), cache_dir=tmp_path_factory.mktemp("dashboard-cache"))
-    with serve_in_thread(app) as url:
-        yield url
-
-
-@pytest.fixture(scope="module")
-def browser():
-    from headless import chromium
-
-    with chromium() as driver:
-        yield driver
-
-
-@pytest.fixture(scope="module")
-def serial(plant_store):
-    from sqlalchemy import create_engine, text
-
-    engine = create_engine(f"sqlite:///{plant_store / 'rackqc.sqlite'}")
-    with engine.connect() as conn:
-        value = conn.execute(text("SELECT min(gear_set_serial) FROM bench_runs WHERE test = 'rack_drive'")).scalar()
-    engine.dispose()
-    return value
-
-
-def wait(driver, condition, what: str, timeout: float = TIMEOUT_S):
-    from selenium.webdriver.support.ui import WebDriverWait
-
-    return WebDriverWait(driver, timeout, poll_frequency=0.2).until(lambda d: condition(d), message=what)
-
-
-def text_of(driver, component_id) -> str:
-    return driver.execute_script("const e = document.getElementById(arguments[0]); return e ? e.innerText : '';",
-                                 dom_id(component_id))
-
-
-def idle(driver) -> bool:
-    """No loading spinner left: every callback of the page, background ones included, has answered."""
-    return driver.execute_script("return !document.querySelector('.dash-spinner, .dash-spinner-container, "
-                                 ".dash-default-spinner, .dash-dot-spinner, .dash-graph-spinner');")
 
 
 @pytest.mark.parametrize("path", list(PAGES))
@@ -125,13 +76,17 @@ def _error_numbers(text: str) -> list[float]:
 
 def test_switching_on_the_hidden_effect_lowers_the_displayed_error(browser, app_url, serial):
     browser.get(f"{app_url}/diagnose?serial={serial}")
-    wait(browser, lambda d: "baseline model" in text_of(d, ids.DG_ERROR_TEXT), "the baseline error")
-    before = _error_numbers(text_of(browser, ids.DG_ERROR_TEXT))[0]
+    # The effect the diagnosis concludes missing starts ticked: the page opens with its error already lowered.
+    wait(browser, lambda d: "→" in text_of(d, ids.DG_ERROR_TEXT), "the error with the concluded effect on")
     assert "pinion_runout" in text_of(browser, ids.DG_MESSAGE)   # the diagnosis names the hidden effect
     switch = browser.find_element("css selector", f"#{ids.DG_SWITCHES} input[value='pinion_runout']")
-    switch.click()
-    wait(browser, lambda d: "→" in text_of(d, ids.DG_ERROR_TEXT), "the error with the effect switched on")
+    assert switch.is_selected()
     baseline, after = _error_numbers(text_of(browser, ids.DG_ERROR_TEXT))[:2]
+    switch.click()
+    wait(browser, lambda d: "baseline model" in text_of(d, ids.DG_ERROR_TEXT), "the baseline error")
+    before = _error_numbers(text_of(browser, ids.DG_ERROR_TEXT))[0]
+    switch.click()
+    wait(browser, lambda d: "→" in text_of(d, ids.DG_ERROR_TEXT), "the error with the effect switched on again")
     assert baseline == pytest.approx(before)
     assert after < 0.5 * before
     names = wait(browser, lambda d: (n := trace_names(d, ids.graph(ids.DG_ERROR))) and len(n) >= 2 and n,
@@ -169,7 +124,15 @@ def test_every_plot_exports_png_and_csv(browser, app_url, serial, tmp_path):
     import pandas as pd
 
     frame = pd.read_csv(csv)
-    # The full-resolution series the server kept, not the downsampled plot.
-    assert {"rack_position", "measured:yoke_position", "analytical:yoke_position"} <= set(frame.columns)
+    # The full-resolution series the server kept, not the downsampled plot, headed in words and units.
+    assert {"rack position [mm]", "measured yoke travel [µm]", "analytical yoke travel [µm]",
+            "measured rack roll [deg]"} <= set(frame.columns)
     assert len(frame) > 2 * 600
+    # Rounded to the channel's resolution (0.01 µm, 1e-5 deg): no float noise in the file.
+    raw = csv.read_text(encoding="utf-8").splitlines()[1:50]
+    header = csv.read_text(encoding="utf-8").splitlines()[0].split(",")
+    yoke, roll = header.index("measured yoke travel [µm]"), header.index("measured rack roll [deg]")
+    for line in raw:
+        cells = line.split(",")
+        assert len(cells[yoke].partition(".")[2]) <= 2 and len(cells[roll].partition(".")[2]) <= 5, line
     assert console_errors(browser) == []

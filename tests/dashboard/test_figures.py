@@ -91,7 +91,7 @@ def test_traces_figure_residual_is_measured_minus_model():
 
 def test_traces_figure_without_channels_says_so():
     fig = figures.traces_figure(pd.DataFrame({"rack_position": [0.0], "direction": [1]}), "GS-1")
-    assert "neither" in fig.layout.annotations[0].text
+    assert "records none of rack roll, yoke travel" in fig.layout.annotations[0].text
 
 
 def test_forces_figure_draws_the_band_as_magnitudes():
@@ -167,9 +167,14 @@ def test_diagnose_figures():
 
 
 def test_population_and_ladder_figures():
-    groups = [{"group": "EOL-1", "effects": [{"effect": "pinion_runout", "missing_share": 0.75}]}]
+    groups = [{"group": "EOL-1", "n_sets": 4, "effects": [{"effect": "pinion_runout", "missing_share": 0.25,
+                                                          "missing_count": 1}]},
+              {"group": "EOL-2", "n_sets": 4, "effects": [{"effect": "pinion_runout", "missing_share": 0.75,
+                                                          "missing_count": 3}]}]
     fig = figures.population_figure(groups, "station")
-    assert list(fig.data[0].y) == [75.0]
+    assert list(fig.data[0].y) == [25.0, 75.0]
+    # The station missing the effect most often comes first, each bar says how many gear sets it holds.
+    assert list(fig.layout.xaxis.categoryarray) == ["EOL-2 (n = 4)", "EOL-1 (n = 4)"]
     assert_units_on_every_axis(fig)
     errors = pd.DataFrame([(0, "analytical", "A", "yoke", 4.0), (1, "analytical + pinion_runout", "A", "yoke", 1.0),
                            (0, "analytical", "B", "yoke", 6.0), (1, "analytical + pinion_runout", "B", "yoke", 1.2)],
@@ -221,3 +226,27 @@ def test_figure_frame_round_trips_plotted_data_with_axis_titles():
 
 def test_empty_figure_says_why():
     assert figures.empty_figure("no data").layout.annotations[0].text == "no data"
+
+
+def test_csv_export_heads_columns_with_words_and_units_and_rounds_to_the_resolution():
+    from rackqc.dashboard.export import plotted_export, series_export
+
+    frame = pd.DataFrame({"rack_position": [12.3456789], "direction": [1], "measured:yoke_position": [0.0132000001],
+                          "analytical:rack_roll": [0.013200000000000003], "measured:pinion_torque": [1.23456789]})
+    out = series_export(frame)
+    assert list(out.columns) == ["rack position [mm]", "direction", "measured yoke travel [µm]",
+                                 "analytical rack roll [deg]", "measured pinion torque [N·m]"]
+    assert out.iloc[0].tolist() == [12.346, 1, 0.01, 0.0132, 1.2346]
+    assert "0.013200000000000003" not in out.to_csv(index=False)
+    plotted = plotted_export(pd.DataFrame({"trace": ["a", "b"], "x": ["GS-1", 0.1 + 0.2], "y": [1 / 3, 2.0],
+                                           "x_axis": ["", ""], "y_axis": ["", ""]}))
+    assert plotted["x"].tolist() == ["GS-1", 0.3] and plotted["y"].tolist() == [0.333333, 2.0]
+
+
+def test_plant_words_and_units_come_from_the_one_table():
+    from rackqc.domain.channels import compound_symbol, rounded, shown
+
+    assert figures.label("HELIX_L") == "helix angle L (deg)" and figures.word("iso1328_grade") == "ISO 1328-1 class"
+    assert figures.unit("um") == "µm" and figures.unit("yoke") == "µm" and figures.unit("N*m") == "N·m"
+    assert compound_symbol("um/s") == "µm/s"
+    assert shown(40.7815, 0.01) == "40.78" and shown(None, 0.1) == "—" and rounded(0.013200000000000003, 1e-4) == 0.0132

@@ -8,7 +8,7 @@ import pytest
 
 from rackqc.dashboard import ids
 
-from headless import CHROMEDRIVER, CHROMIUM, console_errors, dom_id, text_of, trace_names, wait_until
+from headless import CHROMEDRIVER, CHROMIUM, console_errors, dom_id, text_of, trace_names, wait
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow,
               pytest.mark.skipif(not (shutil.which(CHROMIUM) and shutil.which(CHROMEDRIVER)),
@@ -46,7 +46,7 @@ def browser():
 
 
 def wait(driver, condition, what: str):
-    return wait_until(driver, condition, what, TIMEOUT_S)
+    return wait(driver, condition, what, TIMEOUT_S)
 
 
 def shapes(driver, component_id) -> int:
