@@ -19,7 +19,6 @@ from rich.text import Text
 from rackqc.cli.console import out, say
 from rackqc.domain.channels import BY_SHORT
 
-
 #: A number as cells print them (a dash for none), with its unit or percent sign: never split.
 _NUMBER = r"(?:[-+–]?(?:\d[\d.,]*(?:[eE][-+]?\d+)?|∞)|–)"
 _PIECE = re.compile(rf"{_NUMBER}(?: ?%| (?:µm|um|mm|deg|N·m|N\*m|Nm|N|s|Hz|°))?(?=\s|$)|\S+")

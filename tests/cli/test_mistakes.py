@@ -8,12 +8,11 @@ import socket
 import textwrap
 
 import pytest
+from cli.conftest import rackqc
+from conftest import _fresh_pg_database
 from sqlalchemy import text
 
 from rackqc.db.engine import make_engine, upgrade
-
-from conftest import _fresh_pg_database
-from cli.conftest import rackqc
 
 
 def told(ran, code: int, *words: str) -> None:

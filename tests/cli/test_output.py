@@ -7,9 +7,9 @@ import json
 import re
 import shutil
 
-from rackqc.cli.reports import column_widths, pieces, record_lines
-
 from cli.conftest import rackqc
+
+from rackqc.cli.reports import column_widths, pieces, record_lines
 
 HEADER = """# gear_set_serial: GS26-09999
 # rack_serial: RK26-09999

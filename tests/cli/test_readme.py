@@ -9,7 +9,6 @@ import shlex
 from pathlib import Path
 
 import pytest
-
 from cli.conftest import rackqc
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -36,6 +36,7 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+
 # chdtri(df, p): the chi-square value exceeded with probability p (scipy.stats.chi2.isf(p, df)),
 # from scipy.special: scipy.stats costs a command 0.3 s of imports.
 from scipy.special import chdtri
