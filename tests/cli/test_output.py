@@ -4,8 +4,6 @@ the terminal or fall back to one record per line, and no number is split; rackqc
 from __future__ import annotations
 
 import json
-import re
-import shutil
 
 from cli.conftest import rackqc
 
