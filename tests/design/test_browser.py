@@ -8,12 +8,18 @@ import pytest
 
 from rackqc.dashboard import ids
 
-from headless import CHROMEDRIVER, CHROMIUM, console_errors, dom_id, text_of, trace_names, wait
+from headless import CHROMEDRIVER, CHROMIUM, console_errors, dom_id, text_of, trace_names
+from headless import wait as wait_s
 
 pytestmark = [pytest.mark.browser, pytest.mark.slow,
               pytest.mark.skipif(not (shutil.which(CHROMIUM) and shutil.which(CHROMEDRIVER)),
                                  reason="needs Debian's chromium and chromium-driver (scripts/run-tests.sh)")]
 TIMEOUT_S = 240
+
+
+def wait(driver, condition, what: str):
+    """The shared wait with this page's longer timeout: the Monte Carlo runs in a background callback."""
+    return wait_s(driver, condition, what, TIMEOUT_S)
 
 
 @pytest.fixture(scope="module")
@@ -43,10 +49,6 @@ def browser():
 
     with chromium() as driver:
         yield driver
-
-
-def wait(driver, condition, what: str):
-    return wait(driver, condition, what, TIMEOUT_S)
 
 
 def shapes(driver, component_id) -> int:
