@@ -293,3 +293,72 @@ class QualityFlag(Base):
     bench_run_id: Mapped[int | None] = mapped_column(ForeignKey("bench_runs.id"))           # measured only
     cmm_report_id: Mapped[int | None] = mapped_column(ForeignKey("cmm_reports.id"))
     reason: Mapped[str] = mapped_column(Text)
+
+
+# --- diagnosis (rackqc.pipeline.diagnose.run; docs/diagnosis.md, "Stored diagnoses") ------------
+
+class Diagnosis(Base):
+    """The diagnosis of a gear set's latest rack-drive run against one stored baseline prediction.
+
+    One row per gear set and baseline model version (``analytical``, ``multibody``), replaced when
+    its inputs change (``input_hash``: the prediction's own hash, the diagnosis rules, the effects
+    registered). ``report`` is :meth:`rackqc.pipeline.diagnose.Diagnosis.to_dict`, from which the
+    read side rebuilds the full diagnosis; the typed columns are what SQL views count.
+    Per channel the RMS of measured − baseline after one offset per run (``*_rms_*``) and its
+    noise floor (``*_floor_*``), in the channel's unit (µm, deg, N).
+    """
+
+    __tablename__ = "diagnoses"
+    __table_args__ = (
+        UniqueConstraint("gear_set_serial", "model_version_id"),
+        CheckConstraint("status IN ('ok', 'error')", name="status"),
+    )
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    gear_set_serial: Mapped[str] = mapped_column(ForeignKey("gear_sets.serial"), index=True)
+    bench_run_id: Mapped[int] = mapped_column(ForeignKey("bench_runs.id"), index=True)
+    model_version_id: Mapped[int] = mapped_column(ForeignKey("model_versions.id"))
+    prediction_id: Mapped[int] = mapped_column(ForeignKey("predictions.id"))
+    cmm_report_id: Mapped[int | None] = mapped_column(ForeignKey("cmm_reports.id"))
+    # Where and when, for the prevalence views: the run's station and bench day (a date column, as
+    # gear_set_quality has it), the report's batch, the pinion lot (NULL: no plant file names it yet).
+    station: Mapped[str] = mapped_column(String(64), index=True)
+    tested_on: Mapped[date] = mapped_column(Date, index=True)
+    batch: Mapped[str | None] = mapped_column(String(64))
+    pinion_lot: Mapped[str | None] = mapped_column(String(64))
+    status: Mapped[str] = mapped_column(String(8))
+    error: Mapped[str | None] = mapped_column(Text)
+    yoke_rms_um: Mapped[float | None] = mapped_column(Float)
+    yoke_floor_um: Mapped[float | None] = mapped_column(Float)
+    roll_rms_deg: Mapped[float | None] = mapped_column(Float)
+    roll_floor_deg: Mapped[float | None] = mapped_column(Float)
+    force_rms_n: Mapped[float | None] = mapped_column(Float)
+    force_floor_n: Mapped[float | None] = mapped_column(Float)
+    n_missing: Mapped[int] = mapped_column(Integer, default=0)          # effects concluded missing
+    n_unexplained: Mapped[int] = mapped_column(Integer, default=0)      # structures no candidate explains
+    unexplained: Mapped[list] = mapped_column(JSON)       # [{channel, domain, description, fraction_of_residual}]
+    report: Mapped[dict | None] = mapped_column(JSON)
+    input_hash: Mapped[str] = mapped_column(String(64))
+    computed_at: Mapped[datetime]
+
+    effects: Mapped[list["DiagnosisEffect"]] = relationship(
+        back_populates="diagnosis", cascade="all, delete-orphan", passive_deletes=True
+    )
+
+
+class DiagnosisEffect(Base):
+    """One effect a diagnosis concluded missing, with its fitted parameters (units in ``units``)."""
+
+    __tablename__ = "diagnosis_effects"
+    __table_args__ = (UniqueConstraint("diagnosis_id", "effect"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    diagnosis_id: Mapped[int] = mapped_column(ForeignKey("diagnoses.id", ondelete="CASCADE"), index=True)
+    effect: Mapped[str] = mapped_column(String(64), index=True)
+    channels: Mapped[str] = mapped_column(String(64))                   # "yoke+roll": the short names
+    explained_fraction: Mapped[float | None] = mapped_column(Float)
+    delta_bic: Mapped[float | None] = mapped_column(Float)
+    params: Mapped[dict] = mapped_column(JSON)
+    units: Mapped[dict] = mapped_column(JSON)
+
+    diagnosis: Mapped[Diagnosis] = relationship(back_populates="effects")

@@ -109,9 +109,11 @@ def test_quality_views_come_and_go_with_their_migration(engine):
     from importlib import import_module
 
     quality = import_module("rackqc.db.migrations.versions.0003_quality")
-    assert set(inspect(engine).get_view_names()) == set(quality.VIEW_ORDER)
+    diagnoses = import_module("rackqc.db.migrations.versions.0004_diagnoses")
+    every_view = set(quality.VIEW_ORDER) | set(diagnoses.VIEW_ORDER)
+    assert set(inspect(engine).get_view_names()) == every_view
     with engine.connect() as conn:
-        for view in quality.VIEW_ORDER:   # every view compiles and runs on an empty store
+        for view in every_view:   # every view compiles and runs on an empty store
             assert conn.exec_driver_sql(f"SELECT * FROM {view}").all() == []
 
     with engine.connect() as conn, migration_transaction(conn):
@@ -121,5 +123,19 @@ def test_quality_views_come_and_go_with_their_migration(engine):
     assert not {"rack_quality", "gear_set_quality", "quality_flags"} & set(fresh.get_table_names())
 
     upgrade(engine)
-    assert set(inspect(engine).get_view_names()) == set(quality.VIEW_ORDER)
+    assert set(inspect(engine).get_view_names()) == every_view
+    assert schema_differences(engine) == []
+
+
+def test_diagnosis_views_come_and_go_with_their_migration(engine):
+    """0004 creates the diagnosis tables and prevalence views; back to 0003 drops them, 0003's stay."""
+    from importlib import import_module
+
+    quality = import_module("rackqc.db.migrations.versions.0003_quality")
+    with engine.connect() as conn, migration_transaction(conn):
+        command.downgrade(alembic_config(conn), "0003")
+    fresh = inspect(engine)
+    assert set(fresh.get_view_names()) == set(quality.VIEW_ORDER)
+    assert not {"diagnoses", "diagnosis_effects"} & set(fresh.get_table_names())
+    upgrade(engine)
     assert schema_differences(engine) == []
