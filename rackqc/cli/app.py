@@ -35,22 +35,26 @@ def ingest(inbox: Path = typer.Argument(..., exists=True, file_okay=False, help=
     raise typer.Exit(summary.exit_code)
 
 
-@app.command()
-def nightly(inbox: Path = typer.Argument(..., exists=True, file_okay=False),
-            data: Optional[Path] = DataOpt, db: Optional[str] = DbOpt, dask: Optional[str] = DaskOpt) -> None:
-    """The nightly job: ingest the inbox, then every later stage on what changed."""
-    from rackqc.pipeline.stages import run_nightly
-
-    with _cluster_errors(), _storage_errors():
-        raise typer.Exit(run_nightly(inbox, data, db, progress, dask, on_summary=print_summary))
-
-
 class ModelChoice(str, Enum):
     """The models of rackqc.pipeline.compute.models.REGISTRY, and all of them."""
 
     analytical = "analytical"
     multibody = "multibody"
     all = "all"
+
+
+@app.command()
+def nightly(inbox: Path = typer.Argument(..., exists=True, file_okay=False),
+            data: Optional[Path] = DataOpt, db: Optional[str] = DbOpt, dask: Optional[str] = DaskOpt,
+            model: Optional[ModelChoice] = typer.Option(None, "--model",
+                                                        help="Model to predict with (default: all, both models; "
+                                                             "analytical skips the multibody one).")) -> None:
+    """The nightly job: ingest the inbox, then compute, quality and diagnosis on what changed."""
+    from rackqc.pipeline.stages import run_nightly
+
+    with _cluster_errors(), _storage_errors():
+        raise typer.Exit(run_nightly(inbox, data, db, progress, dask, on_summary=print_summary,
+                                     model=model.value if model else None))
 
 
 @app.command()

@@ -29,6 +29,7 @@ def say(message: str, label: str | None = None, style: str = "", console: Consol
 def print_summary(summary) -> None:
     """A stage's summary as the lines an engineer reads after it: what went wrong, then one count line."""
     from rackqc.pipeline.compute.run import ComputeSummary
+    from rackqc.pipeline.diagnose.run import DiagnoseSummary
     from rackqc.pipeline.ingest.run import IngestSummary
     from rackqc.pipeline.quality.run import QualitySummary
 
@@ -56,3 +57,11 @@ def print_summary(summary) -> None:
             say(message, "pending", "yellow")
         say(f"quality: {summary.reports} CMM reports graded, {summary.gear_sets} gear sets judged, "
             f"{summary.unchanged} unchanged, {len(summary.pending)} pending (no product file)")
+    elif isinstance(summary, DiagnoseSummary):
+        for message in summary.errors:
+            say(message, "error", "red")
+        for message in summary.waiting:
+            say(message, "waiting", "yellow")
+        done = ", ".join(f"{n} against {name}" for name, n in sorted(summary.diagnosed.items())) or "0"
+        say(f"diagnose: {summary.gear_sets} gear sets, diagnosed {done}, {len(summary.errors)} errors, "
+            f"{summary.unchanged} unchanged, {len(summary.waiting)} waiting (no stored baseline)")

@@ -9,8 +9,11 @@ header (µm, N·m).
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
+
+import numpy as np
 
 
 class BenchTest(StrEnum):
@@ -116,3 +119,16 @@ def symbol(unit: str) -> str:
 def series_column(source: str, channel_name: str) -> str:
     """The column of one source's series in a wide frame: 'analytical:rack_roll'."""
     return f"{source}:{channel_name}"
+
+
+def align_free_zero(measured: Mapping[str, np.ndarray], predicted: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``predicted`` with each :data:`FREE_ZERO` channel shifted by one constant (the mean of
+    measured − predicted, in the channel's unit) onto the measurement: a file's zero of yoke
+    travel and rack roll is arbitrary, so only the shape of a prediction is compared."""
+    out = dict(predicted)
+    for name in FREE_ZERO:
+        if name in measured and name in predicted:
+            diff = np.asarray(measured[name], float) - np.asarray(predicted[name], float)
+            if np.isfinite(diff).any():
+                out[name] = np.asarray(predicted[name], float) + float(np.nanmean(diff))
+    return out

@@ -29,6 +29,16 @@ class Kinematics:
     pinion_angle_deg: np.ndarray
 
     @classmethod
+    def from_columns(cls, columns) -> Kinematics:
+        """The run's own measured motion from its stored columns (a data frame or a mapping of
+        arrays: ``time`` s, ``rack_position`` mm, ``direction``, ``pinion_angle`` deg if recorded,
+        else NaN), so that predicted and measured samples pair one to one."""
+        n = len(columns["time"])
+        angle = np.asarray(columns["pinion_angle"], float) if "pinion_angle" in columns else np.full(n, np.nan)
+        return cls(np.asarray(columns["time"], float), np.asarray(columns["rack_position"], float),
+                   np.asarray(columns["direction"], int), angle)
+
+    @classmethod
     def rack_drive(cls, product: Product, stroke_mm: float = 75.0, speed_mm_s: float = 5.0,
                    rate_hz: float = 100.0, pinion_zero_deg: float = 0.0) -> "Kinematics":
         """Nominal rack-drive cycle: -stroke to +stroke and back at constant speed."""

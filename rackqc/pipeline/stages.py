@@ -47,24 +47,27 @@ def run_ingest(inbox: Path, data: Path | None, db: str | None,
 
 def run_nightly(inbox: Path, data: Path | None, db: str | None,
                 progress: Callable[[], Progress] | None = None, dask: str | None = None,
-                on_summary: Callable[[object], None] = lambda summary: None) -> int:
-    """Ingest, then the later stages (compute on the Dask cluster ``dask`` if given), each stage's
-    summary handed to ``on_summary`` when it ends; exit 3 if any file was quarantined, else 4 if
-    any prediction failed."""
+                on_summary: Callable[[object], None] = lambda summary: None, model: str | None = None) -> int:
+    """Ingest, compute (``model``: default :data:`NIGHTLY_MODEL`, both models; "analytical" skips the
+    multibody one; on the Dask cluster ``dask`` if given), quality, diagnose, each stage's summary
+    handed to ``on_summary`` when it ends; exit 3 if any file was quarantined, else 4 if any
+    prediction failed."""
     summary = run_ingest(inbox, data, db, progress)
     on_summary(summary)
-    computed = run_compute(data, db, NIGHTLY_MODEL, progress=progress, dask=dask)
+    computed = run_compute(data, db, model or NIGHTLY_MODEL, progress=progress, dask=dask)
     on_summary(computed)
     on_summary(run_quality(data, db, progress=progress))
+    on_summary(run_diagnose_stage(data, db, progress=progress))
     return summary.exit_code or computed.exit_code
 
 
-#: What the nightly job predicts with: the analytical model alone, incremental, in a few seconds
-#: for a day's gear sets; the multibody model (0.5 s CPU a run) is run on demand (docs/models.md).
-NIGHTLY_MODEL = "analytical"
+#: What the nightly job predicts with: every model that can be imported (the analytical and the
+#: multibody one), incremental; ``rackqc nightly --model analytical`` skips the multibody one
+#: (docs/performance.md, "The nightly job").
+NIGHTLY_MODEL = "all"
 
 
-def run_compute(data: Path | None, db: str | None, model: str = NIGHTLY_MODEL, serials: list[str] | None = None,
+def run_compute(data: Path | None, db: str | None, model: str = "analytical", serials: list[str] | None = None,
                 workers: int | None = None, progress: Callable[[], Progress] | None = None,
                 effects: list[str] | None = None, dask: str | None = None):
     """Predict every bench run whose inputs changed; ``model`` is a registry name or "all";
@@ -111,6 +114,27 @@ def run_quality(data: Path | None, db: str | None, serials: list[str] | None = N
                 task = bar.add_task("quality", total=None)
                 summary = judge(engine, series, serials, on_plan=lambda n: bar.update(task, total=n),
                                 on_chunk=lambda n: bar.advance(task, n))
+        finally:
+            engine.dispose()
+    return summary
+
+
+def run_diagnose_stage(data: Path | None, db: str | None, serials: list[str] | None = None,
+                       workers: int | None = None, progress: Callable[[], Progress] | None = None):
+    """Diagnose every gear set whose stored baselines changed and store the reports
+    (rackqc.pipeline.diagnose.run); runs after compute, whose stored predictions it reads.
+    Each gear set's diagnoses commit together: a storage fault leaves the earlier ones whole."""
+    # Imported only here: the diagnosis library costs 2-3 s to import, which ingest alone never needs.
+    from rackqc.pipeline.diagnose.run import diagnose_stage
+
+    with _storage_guard(data, db, "the next run diagnoses the gear sets left"):
+        _, engine, _, series = open_store(data, db)
+        try:
+            with _bar(progress) as bar:
+                task = bar.add_task("diagnose", total=None)
+                summary = diagnose_stage(engine, series, serials, workers,
+                                         on_plan=lambda n: bar.update(task, total=n),
+                                         on_gear_set=lambda serial: bar.advance(task))
         finally:
             engine.dispose()
     return summary

@@ -23,7 +23,7 @@ from rackqc.pipeline.diagnose import (
 )
 from rackqc.pipeline.diagnose.diagnosis import prepare
 from rackqc.pipeline.diagnose.fit import fit_model, model_residuals
-from rackqc.pipeline.diagnose.rundata import SHORT_NAMES
+from rackqc.pipeline.diagnose.rundata import SHORT_NAMES, stored_run_data
 from rackqc.read.gearset import ANALYTICAL, WITH_EFFECTS, GearSetView, align
 
 #: The run diagnosis reads: the rack drive has both strokes and every pinion angle.
@@ -31,12 +31,10 @@ TEST = "rack_drive"
 
 
 def run_data(view: GearSetView, test: str = TEST) -> RunData:
+    """The diagnosis input of the gear set's latest ``test`` run, as the diagnosis stage builds it."""
     run = view.runs[test]
-    # A report without batch reads None, or NaN when loaded beside reports with one (pandas' str dtype).
-    batch = view.report.get("batch")
-    meta = {"station": run.station, "operator": run.operator, "day": run.started_at.date().isoformat(),
-            "batch": str(batch) if batch and pd.notna(batch) else "(none)", "rack_serial": view.info["rack_serial"]}
-    return RunData(view.info["serial"], test, run.kinematics, run.measured(), meta)
+    return stored_run_data(view.info["serial"], test, run.kinematics, run.measured(), run.station, run.operator,
+                           run.started_at, view.report.get("batch"), view.info["rack_serial"])
 
 
 def diagnosis_report(view: GearSetView, test: str = TEST) -> dict:

@@ -13,13 +13,13 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from datetime import datetime
-from typing import Mapping
 
 import numpy as np
 import pandas as pd
 from sqlalchemy.orm import Session
 
 from rackqc.domain.channels import MEASURED, series_column
+from rackqc.domain.channels import align_free_zero as align
 from rackqc.domain.kinematics import Kinematics
 from rackqc.domain.product import Product
 from rackqc.physics.analytical import AnalyticalModel
@@ -31,9 +31,6 @@ from rackqc.pipeline.quality.iso1328 import rack_grades
 from rackqc.read import queries
 from rackqc.read.database import Store
 
-#: Channels whose zero is arbitrary in every bench file (formats.md): a prediction is
-#: shown shifted by one least-squares constant per file to meet the measurement.
-FREE_ZERO = ("yoke_position", "rack_roll")
 ANALYTICAL = "analytical"
 MULTIBODY = "multibody"
 WITH_EFFECTS = "analytical + effects"
@@ -108,17 +105,6 @@ def report_ids(conn, serials: list[str]) -> dict[int, int | None]:
     """Bench run id -> the CMM report its prediction is made from."""
     with Session(bind=conn) as session:
         return {run.bench_run_id: run.cmm_report_id for run in plan_runs(session, serials)}
-
-
-def align(measured: Mapping[str, np.ndarray], predicted: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
-    """Predictions with the channels of arbitrary zero shifted onto the measurement (one constant each)."""
-    out = dict(predicted)
-    for channel in FREE_ZERO:
-        if channel in measured and channel in predicted:
-            diff = np.asarray(measured[channel], float) - np.asarray(predicted[channel], float)
-            if np.isfinite(diff).any():
-                out[channel] = np.asarray(predicted[channel], float) + float(np.nanmean(diff))
-    return out
 
 
 def analytical(product: Product, rack: RackGeometry, kin: Kinematics) -> dict[str, np.ndarray]:

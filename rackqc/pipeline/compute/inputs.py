@@ -18,7 +18,6 @@ from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
-import numpy as np
 import pandas as pd
 from sqlalchemy import select
 from sqlalchemy.orm import Session, aliased
@@ -100,7 +99,4 @@ def load_report(session: Session, report_id: int, product: Product) -> tuple[mod
 
 def kinematics(samples: pd.DataFrame) -> Kinematics:
     """The run's own measured motion, so predicted and measured samples pair one to one."""
-    n = len(samples)
-    angle = samples["pinion_angle"].to_numpy(float) if "pinion_angle" in samples else np.full(n, np.nan)
-    return Kinematics(time_s=samples["time"].to_numpy(float), rack_position_mm=samples["rack_position"].to_numpy(float),
-                      direction=samples["direction"].to_numpy(int), pinion_angle_deg=angle)
+    return Kinematics.from_columns(samples)

@@ -7,7 +7,9 @@ from a test, and never depends on a file format.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from datetime import datetime
 from typing import Mapping
 
 import numpy as np
@@ -49,14 +51,28 @@ class RunData:
 def from_bench_run(run: BenchRun) -> RunData:
     """The diagnosis input of one :class:`BenchRun` (canonical units already)."""
     data = run.data
-    column = lambda name: data[name].to_numpy(dtype=float)  # noqa: E731
-    n = len(data)
-    kin = Kinematics(time_s=column("time"), rack_position_mm=column("rack_position"),
-                     direction=data["direction"].to_numpy(dtype=int),
-                     pinion_angle_deg=column("pinion_angle") if "pinion_angle" in data else np.full(n, np.nan))
-    measured = {name: column(name) for name in CHANNELS if name in data}
+    kin = Kinematics.from_columns(data)
+    measured = measured_channels(data)
     m = run.meta
     meta = {"rack_serial": m.rack_serial, "pinion_serial": m.pinion_serial, "product": m.product,
             "station": m.station, "operator": m.operator, "start_time": m.start_time.isoformat(),
             "day": m.start_time.date().isoformat(), "source": run.source}
     return RunData(gear_set=m.gear_set_serial, test=m.test, kinematics=kin, measured=measured, meta=meta)
+
+
+def measured_channels(columns) -> dict[str, np.ndarray]:
+    """The predicted channels a run recorded (canonical name -> samples, canonical units)."""
+    return {name: np.asarray(columns[name], dtype=float) for name in CHANNELS if name in columns}
+
+
+def stored_run_data(gear_set: str, test: str, kinematics: Kinematics, measured: Mapping[str, np.ndarray],
+                    station: str, operator: str, started_at: datetime, batch: str | float | None,
+                    rack_serial: str) -> RunData:
+    """The diagnosis input of a stored bench run (the diagnosis stage's and the read side's one way).
+
+    batch: the CMM report's batch; a report without one reads None, or NaN when loaded beside
+    reports with one (pandas' str dtype), and either is the group "(none)" of a population."""
+    no_batch = batch is None or (isinstance(batch, float) and math.isnan(batch)) or batch == ""
+    meta = {"station": station, "operator": operator, "day": started_at.date().isoformat(),
+            "batch": "(none)" if no_batch else str(batch), "rack_serial": rack_serial}
+    return RunData(gear_set, test, kinematics, dict(measured), meta)
