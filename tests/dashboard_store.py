@@ -16,5 +16,5 @@ def ingest_copy(inbox: Path, data: Path, db: str | None = None, nightly: bool = 
 
     copy = data / "inbox"
     shutil.copytree(inbox, copy)
-    (run_nightly if nightly else run_ingest)(copy, data, db)
+    run_nightly(copy, data, db, model="analytical") if nightly else run_ingest(copy, data, db)
     return data

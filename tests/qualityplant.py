@@ -81,7 +81,7 @@ def quality_store(request, tmp_path_factory):
     truth = build_plant(out)
     urls = _fresh_pg_database() if request.param == "postgres" else _one(f"sqlite:///{out / 'rackqc.sqlite'}")
     url = next(urls)
-    run_nightly(out / "inbox", out / "data", url)
+    run_nightly(out / "inbox", out / "data", url, model="analytical")
     (out / "truth.json").write_text(json.dumps(truth), encoding="utf-8")
     yield QualityStore(out / "data", url, truth)
     urls.close()

@@ -15,7 +15,7 @@ from datetime import date, datetime, timedelta
 from typing import Sequence
 
 import pandas as pd
-from sqlalchemy import Connection, case, func, inspect, select
+from sqlalchemy import Connection, case, func, inspect, literal, select
 from sqlalchemy.orm import aliased
 from sqlalchemy.sql import Select
 
@@ -427,3 +427,78 @@ def _as_date(value) -> date:
         return value
     return date.fromisoformat(str(value)[:10])
 
+
+
+# --- stored diagnoses (the diagnosis stage's tables, rackqc.pipeline.diagnose.run) ------------------
+
+#: What a population of diagnoses may be grouped by: columns of ``diagnoses`` (NULL batch and lot: "(none)").
+DIAGNOSIS_GROUPS = ("tested_on", "station", "batch", "pinion_lot")
+DIAGNOSIS_COLUMNS = ("gear_set_serial", "model_version", "bench_run_id", "cmm_report_id", "station", "tested_on",
+                     "batch", "pinion_lot", "status", "error", "n_missing", "n_unexplained", "report")
+
+
+def has_diagnoses(conn: Connection) -> bool:
+    """Whether the store has the diagnosis stage's tables (a store last migrated before 0004 has not)."""
+    return inspect(conn).has_table(m.Diagnosis.__tablename__)
+
+
+def stored_diagnoses(conn: Connection, serials: Sequence[str], model_version: str | None = None) -> pd.DataFrame:
+    """The stored diagnoses of ``serials``: one row per gear set and baseline model version
+    (``model_version`` only, if given), with :data:`DIAGNOSIS_COLUMNS`. ``report`` is
+    :meth:`rackqc.pipeline.diagnose.Diagnosis.to_dict` data (``Diagnosis.from_json(report)`` rebuilds
+    the diagnosis), None on an error row, whose ``error`` says why; ``missing`` lists the effects
+    concluded missing, ``unexplained`` what no candidate explains."""
+    d, mv = m.Diagnosis, m.ModelVersion
+    if not has_diagnoses(conn) or not serials:
+        return pd.DataFrame(columns=[*DIAGNOSIS_COLUMNS, "missing", "unexplained"])
+    stmt = (select(d.gear_set_serial, mv.name.label("model_version"), d.bench_run_id, d.cmm_report_id, d.station,
+                   d.tested_on, d.batch, d.pinion_lot, d.status, d.error, d.n_missing, d.n_unexplained, d.report,
+                   d.unexplained)
+            .join(mv, mv.id == d.model_version_id).where(d.gear_set_serial.in_(list(serials)))
+            .order_by(d.gear_set_serial, mv.name))
+    if model_version:
+        stmt = stmt.where(mv.name == model_version)
+    frame = pd.DataFrame([tuple(r) for r in conn.execute(stmt)], columns=[*DIAGNOSIS_COLUMNS, "unexplained"])
+    frame["missing"] = [list(r["missing"]) if r else [] for r in frame["report"]]
+    return frame
+
+
+def effect_prevalence(conn: Connection, by: str | None, filters: Filters = Filters(),
+                      model_version: str = "analytical") -> pd.DataFrame:
+    """How often each effect was concluded missing against ``model_version``, per group ``by`` (one of
+    :data:`DIAGNOSIS_GROUPS`, None: the whole selection), counted in SQL over the stored diagnoses of the
+    gear sets ``filters`` select (bench day, station, batch of the diagnosed run and report).
+
+    Columns: the group (``by``, or ``all``), ``effect``, ``n_diagnosed`` (gear sets diagnosed ok in
+    the group), ``n_missing``, ``prevalence`` (n_missing / n_diagnosed); every effect concluded anywhere
+    in the selection has a row in every group, 0 where none missed it. The same numbers as the
+    ``effect_prevalence_by_*`` views of docs/queries.md, narrowed by the filters."""
+    if by is not None and by not in DIAGNOSIS_GROUPS:
+        raise ValueError(f"cannot group diagnoses by {by!r}; one of {', '.join(DIAGNOSIS_GROUPS)}")
+    name = by or "all"
+    columns = [name, "effect", "n_diagnosed", "n_missing", "prevalence"]
+    if not has_diagnoses(conn):
+        return pd.DataFrame(columns=columns)
+    d, e, mv, f = m.Diagnosis, m.DiagnosisEffect, m.ModelVersion, filters
+    group = (func.coalesce(getattr(d, by), "(none)") if by in ("batch", "pinion_lot") else getattr(d, by)) \
+        if by else literal("all")
+    where = [d.status == "ok", d.model_version_id == select(mv.id).where(mv.name == model_version).scalar_subquery()]
+    where += [d.tested_on >= f.day_from] if f.day_from else []
+    where += [d.tested_on <= f.day_to] if f.day_to else []
+    where += [d.station == f.station] if f.station else []
+    where += [d.batch == f.batch] if f.batch else []
+    where += [d.gear_set_serial.icontains(f.serial_contains, autoescape=True)] if f.serial_contains else []
+    grouped = [group] if by else []
+    diagnosed = pd.DataFrame(conn.execute(select(group.label(name), func.count().label("n_diagnosed"))
+                                          .select_from(d).where(*where).group_by(*grouped)).all(),
+                             columns=[name, "n_diagnosed"])
+    found = pd.DataFrame(conn.execute(select(group.label(name), e.effect, func.count().label("n_missing"))
+                                      .select_from(d).join(e, e.diagnosis_id == d.id).where(*where)
+                                      .group_by(*grouped, e.effect)).all(), columns=[name, "effect", "n_missing"])
+    if not by:
+        diagnosed[name], found[name] = "all", "all"
+    effects = pd.DataFrame({"effect": pd.Series(sorted(found["effect"].unique()), dtype=object)})
+    out = diagnosed.merge(effects, how="cross").merge(found, on=[name, "effect"], how="left")
+    out["n_missing"] = out["n_missing"].fillna(0).astype(int)
+    out["prevalence"] = out["n_missing"] / out["n_diagnosed"]
+    return out[columns].sort_values([name, "effect"], ignore_index=True)

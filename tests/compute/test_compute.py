@@ -315,14 +315,15 @@ def test_two_workers_give_the_results_of_one(inbox, store):
         pd.testing.assert_frame_equal(two_frames[key], frame)
 
 
-def test_nightly_computes_the_analytical_model_after_ingestion(inbox, store, tmp_path):
-    assert run_nightly(inbox, store.data, store.db) == 0
+def test_nightly_computes_the_model_asked_for_after_ingestion(inbox, store, tmp_path):
+    # The default is both models (tests/test_demo.py); analytical alone keeps this test fast.
+    assert run_nightly(inbox, store.data, store.db, model="analytical") == 0
     assert {version for version, _ in store.rows()} == {"analytical"}
     assert len(store.rows()) == 12
     empty = tmp_path / "empty-inbox"
     empty.mkdir()
     first = store.rows()
-    assert run_nightly(empty, store.data, store.db) == 0
+    assert run_nightly(empty, store.data, store.db, model="analytical") == 0
     assert store.rows() == first
 
 

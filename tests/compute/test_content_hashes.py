@@ -28,7 +28,7 @@ def in_order(generated_plant, tmp_path_factory) -> dict:
     out = tmp_path_factory.mktemp("in_order")
     inbox = Path(shutil.copytree(generated_plant / "inbox", out / "inbox"))
     url = f"sqlite:///{out / 'rackqc.sqlite'}"
-    assert run_nightly(inbox, out / "data", url) == 0
+    assert run_nightly(inbox, out / "data", url, model="analytical") == 0
     return stored(url)
 
 
@@ -41,8 +41,8 @@ def test_other_ids_give_the_same_input_hashes(in_order, generated_plant, tmp_pat
             shutil.copy2(path, first / path.relative_to(inbox))
     shutil.copytree(inbox, second, ignore=lambda folder, names: [
         n for n in names if (first / Path(folder).relative_to(inbox) / n).is_file()])
-    run_nightly(first, tmp_path / "data", db_url)        # runs without a report yet: pending, not an error
-    assert run_nightly(second, tmp_path / "data", db_url) == 0
+    run_nightly(first, tmp_path / "data", db_url, model="analytical")        # runs without a report yet: pending, not an error
+    assert run_nightly(second, tmp_path / "data", db_url, model="analytical") == 0
 
     reordered = stored(db_url)
 

@@ -33,6 +33,8 @@ from rackqc.pipeline.ingest.calypso import read_calypso
 from rackqc.pipeline.ingest.dfq import read_dfq
 from rackqc.sample_data.plant import generate_plant
 
+from diagnoseplant import diagnosis_store  # noqa: F401 - fixture of the stored-diagnosis tests
+
 SEED_VAR = "RACKQC_TEST_SEED"
 SESSION_SEED = int(os.environ[SEED_VAR]) if os.environ.get(SEED_VAR) else secrets.randbits(32)
 #: The issue's tolerance on fitted amplitudes.

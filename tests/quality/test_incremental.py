@@ -25,7 +25,7 @@ def test_the_bench_run_of_a_predicted_rack_rejudges_that_rack_alone(tmp_path, db
         shutil.move(inbox / run["file"], later / run["file"])
     store = QualityStore(tmp_path / "data", db_url, truth)
 
-    run_nightly(inbox, store.data, db_url)
+    run_nightly(inbox, store.data, db_url, model="analytical")
     first = store.frame("SELECT * FROM quality_flags WHERE rack_serial = :r", {"r": rack})
     assert first["gear_set_serial"].isna().all()
     assert set(first.loc[first["source"] == "measured", "reason"]) >= {NO_RUN}
@@ -36,7 +36,7 @@ def test_the_bench_run_of_a_predicted_rack_rejudges_that_rack_alone(tmp_path, db
     assert "1 gear sets judged, 0 unchanged" in " ".join(result.output.split())
     others = store.frame("SELECT * FROM quality_flags WHERE rack_serial <> :r ORDER BY id", {"r": rack})
 
-    run_nightly(later, store.data, db_url)
+    run_nightly(later, store.data, db_url, model="analytical")
     second = store.frame("SELECT * FROM quality_flags WHERE rack_serial = :r", {"r": rack})
     assert set(second["gear_set_serial"]) == {serial}
     measured = second[second["source"] == "measured"]

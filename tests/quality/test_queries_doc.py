@@ -1,31 +1,20 @@
-"""The ten queries of docs/queries.md, run as written on SQLite and
+"""The ten quality queries of docs/queries.md, run as written on SQLite and
 PostgreSQL, against the same numbers computed with pandas from the base tables (never the views)."""
 
 from __future__ import annotations
-
-import math
-import re
-from decimal import Decimal
-from pathlib import Path
 
 import numpy as np
 import pandas as pd
 import pytest
 
-DOC = Path(__file__).parents[2] / "docs" / "queries.md"
+from querydoc import assert_same_rows, documented_queries
+
 SINCE = "2026-11-30"                      # the day query 1 starts from
 UNUSABLE_ATTRIBUTES = (129, 255, 256)
 
 
-def documented_queries() -> dict[int, str]:
-    """Query number -> its SQL, from the '### N. title' sections of the document."""
-    sections = re.findall(r"^### (\d+)\. .*?^```sql\n(.*?)^```", DOC.read_text(encoding="utf-8"),
-                          flags=re.MULTILINE | re.DOTALL)
-    return {int(n): sql for n, sql in sections}
-
-
-def test_the_document_has_ten_queries():
-    assert sorted(documented_queries()) == list(range(1, 11))
+def test_the_document_has_the_ten_quality_queries():
+    assert set(range(1, 11)) <= set(documented_queries())
 
 
 # --- pandas from the base tables ------------------------------------------------------------
@@ -155,41 +144,6 @@ EXPECTED = {1: expected_1, 2: expected_2, 3: expected_3, 4: expected_4, 5: expec
             7: expected_7, 8: expected_8, 9: expected_9, 10: expected_10}
 
 
-# --- comparison -------------------------------------------------------------------------------
-
-def _cell(value):
-    """A database's value in one comparable form: float for numbers, str for the rest, None for NULL."""
-    if value is None or (isinstance(value, float) and math.isnan(value)) or value is pd.NA:
-        return None
-    if isinstance(value, (bool, np.bool_)):
-        return float(value)
-    if isinstance(value, (int, float, Decimal, np.integer, np.floating)):
-        return float(value)
-    return str(value)
-
-
-def _rows(frame: pd.DataFrame) -> list[tuple]:
-    rows = [tuple(_cell(v) for v in row) for row in frame.astype(object).itertuples(index=False)]
-    return sorted(rows, key=lambda r: tuple("" if v is None else str(v) for v in r))
-
-
 @pytest.mark.parametrize("number", sorted(EXPECTED))
 def test_documented_query_matches_pandas(quality_store, base, number):
-    got = quality_store.frame(documented_queries()[number])
-    want = EXPECTED[number](base)
-    assert len(want) > 0, "the plant must give the query something to count"
-    assert len(got.columns) == len(want.columns)
-    got_rows, want_rows = _rows(got), _rows(want)
-    assert len(got_rows) == len(want_rows)
-    for g, w in zip(got_rows, want_rows):
-        assert _same(g, w), (g, w)
-
-
-def _same(got: tuple, want: tuple) -> bool:
-    for g, w in zip(got, want):
-        if isinstance(w, float) and isinstance(g, float):
-            if not math.isclose(g, w, rel_tol=1e-9, abs_tol=1e-12):
-                return False
-        elif g != w:
-            return False
-    return True
+    assert_same_rows(quality_store.frame(documented_queries()[number]), EXPECTED[number](base))

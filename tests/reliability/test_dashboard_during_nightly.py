@@ -57,7 +57,7 @@ def test_dashboard_shows_only_whole_gear_sets_while_the_nightly_writes(tmp_path,
     client = create_app(settings, cache_dir=tmp_path / "cache").server.test_client()
 
     nightly = subprocess.Popen([sys.executable, "-m", "rackqc.cli", "nightly", str(tmp_path / "plant" / "inbox"),
-                                "--data", str(data), "--db", db_url],
+                                "--data", str(data), "--db", db_url, "--model", "analytical"],
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     seen_while_writing, loads, rounds = set(), 0, 0
     try:

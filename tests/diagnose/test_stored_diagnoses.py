@@ -1,0 +1,180 @@
+"""The diagnosis stage on SQLite and PostgreSQL: every gear set's stored diagnosis is the read
+side's diagnosis of the same run and baseline, reruns only what changed, a failure is an error
+row naming the gear set, and the prevalence queries 11-14 of docs/queries.md count what the
+tables hold."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import pandas as pd
+import pytest
+
+from rackqc.config import Settings
+from rackqc.pipeline.diagnose import Diagnosis
+from rackqc.pipeline.stages import run_compute, run_diagnose_stage
+from rackqc.read import queries
+from rackqc.read.database import Store
+from rackqc.read.explain import diagnose_serial
+
+from diagnoseplant import HIDDEN, N_SETS
+from querydoc import assert_same_rows, documented_queries
+
+DIAGNOSIS_QUERIES = (11, 12, 13, 14)
+#: Query number -> the diagnoses column it groups by.
+GROUP_OF = {11: "tested_on", 12: "station", 13: "batch", 14: "pinion_lot"}
+
+
+def _close(got, want, path="report") -> None:
+    """Equal data, floats to 1e-9 relative (a fit's last digits may follow the BLAS thread count)."""
+    if isinstance(want, dict):
+        assert set(got) == set(want), path
+        for key in want:
+            _close(got[key], want[key], f"{path}.{key}")
+    elif isinstance(want, list):
+        assert len(got) == len(want), path
+        for i, (g, w) in enumerate(zip(got, want)):
+            _close(g, w, f"{path}[{i}]")
+    elif isinstance(want, float) and isinstance(got, float):
+        assert math.isclose(got, want, rel_tol=1e-9, abs_tol=1e-12), (path, got, want)
+    else:
+        assert got == want, (path, got, want)
+
+
+def _store(store) -> Store:
+    return Store(Settings.load(data_dir=store.data, db=store.db))
+
+
+def _stored(store, serials=None) -> pd.DataFrame:
+    with _store(store).connect() as conn:
+        serials = serials or list(store.truth["gear_sets"])
+        return queries.stored_diagnoses(conn, serials)
+
+
+def test_every_gear_set_has_the_read_sides_diagnosis_stored(diagnosis_store):
+    stored = _stored(diagnosis_store)
+    assert sorted(stored["gear_set_serial"]) == sorted(diagnosis_store.truth["gear_sets"])   # each one, once
+    assert set(stored["model_version"]) == {"analytical"} and set(stored["status"]) == {"ok"}
+    store = _store(diagnosis_store)
+    for row in stored.itertuples():
+        computed = diagnose_serial(store, row.gear_set_serial, "analytical")
+        assert computed.baseline_source == "stored"       # the same stored prediction, read back
+        _close(row.report, computed.report)
+        assert Diagnosis.from_json(row.report).missing == tuple(row.missing)
+
+
+def test_the_hidden_runout_is_stored_with_its_parameters(diagnosis_store):
+    effects = diagnosis_store.frame(
+        "SELECT d.gear_set_serial, e.effect, e.channels, e.params, e.units, d.n_missing FROM diagnosis_effects e "
+        "JOIN diagnoses d ON d.id = e.diagnosis_id")
+    stored = _stored(diagnosis_store).set_index("gear_set_serial")
+    # The effect rows are exactly each report's conclusions.
+    for serial, mine in effects.groupby("gear_set_serial"):
+        assert sorted(mine["effect"]) == sorted(stored.loc[serial, "missing"])
+        assert (mine["n_missing"] == len(mine)).all()
+    runout = effects[effects["effect"] == HIDDEN[0]]
+    assert len(runout) >= N_SETS - 1, effects      # the plant hides it in every run
+    for row in runout.itertuples():
+        runs = diagnosis_store.truth["gear_sets"][row.gear_set_serial]["runs"]
+        truth = [r for r in runs if r["test"] == "rack_drive"][-1]["effects"][HIDDEN[0]]
+        params = json.loads(row.params) if isinstance(row.params, str) else row.params   # SQLite: JSON text
+        assert params["e"] == pytest.approx(truth["e"], rel=0.25), (row.gear_set_serial, params, truth)
+        assert row.channels == "yoke"
+
+
+def test_a_rerun_diagnoses_only_what_changed(diagnosis_store):
+    before = _stored(diagnosis_store)
+    again = run_diagnose_stage(diagnosis_store.data, diagnosis_store.db)
+    assert again.gear_sets == 0 and again.unchanged == N_SETS and not again.errors
+    # A stale hash stands for any input that changed (report, run, design, model, effects).
+    serial = before["gear_set_serial"].iloc[0]
+    diagnosis_store.frame("UPDATE diagnoses SET input_hash = 'stale' WHERE gear_set_serial = :s", {"s": serial})
+    redone = run_diagnose_stage(diagnosis_store.data, diagnosis_store.db)
+    assert redone.gear_sets == 1 and redone.unchanged == N_SETS - 1
+    after = _stored(diagnosis_store)
+    _close(after["report"].tolist(), before["report"].tolist())
+
+
+def test_a_gear_set_that_cannot_be_diagnosed_is_an_error_row_naming_it(diagnosis_store):
+    serial = sorted(diagnosis_store.truth["gear_sets"])[1]
+    path = diagnosis_store.frame("SELECT p.id, p.series_path FROM predictions p JOIN diagnoses d "
+                                 "ON d.prediction_id = p.id WHERE d.gear_set_serial = :s", {"s": serial})
+    pid, real = int(path["id"].iloc[0]), path["series_path"].iloc[0]
+    diagnosis_store.frame("UPDATE predictions SET series_path = 'predictions/gone.parquet' WHERE id = :i", {"i": pid})
+    diagnosis_store.frame("UPDATE diagnoses SET input_hash = 'stale' WHERE gear_set_serial = :s", {"s": serial})
+    try:
+        summary = run_diagnose_stage(diagnosis_store.data, diagnosis_store.db)
+        row = _stored(diagnosis_store, [serial]).iloc[0]
+    finally:
+        diagnosis_store.frame("UPDATE predictions SET series_path = :p WHERE id = :i", {"p": real, "i": pid})
+        diagnosis_store.frame("UPDATE diagnoses SET input_hash = 'stale' WHERE gear_set_serial = :s", {"s": serial})
+        run_diagnose_stage(diagnosis_store.data, diagnosis_store.db)
+    assert summary.gear_sets == 1 and len(summary.errors) == 1
+    assert row["status"] == "error" and row["report"] is None
+    assert serial in row["error"] and "baseline analytical" in row["error"] and "gone.parquet" in row["error"]
+    assert _stored(diagnosis_store, [serial]).iloc[0]["status"] == "ok"     # restored by the rerun
+
+
+def test_the_stored_diagnosis_against_the_multibody_model_is_the_read_sides(diagnosis_store):
+    if not diagnosis_store.db.startswith("sqlite"):
+        pytest.skip("one database is enough for the slow model: the stage's code is the same")
+    serial = min(diagnosis_store.truth["gear_sets"])
+    try:
+        computed = run_compute(diagnosis_store.data, diagnosis_store.db, "multibody", serials=[serial])
+        assert computed.computed["multibody"] >= 1
+        summary = run_diagnose_stage(diagnosis_store.data, diagnosis_store.db, serials=[serial])
+        assert summary.diagnosed == {"multibody": 1} and summary.unchanged == 1
+        stored = _stored(diagnosis_store, [serial]).set_index("model_version")
+        read = diagnose_serial(_store(diagnosis_store), serial, "multibody")
+        assert read.baseline_source == "stored"
+        _close(stored.loc["multibody", "report"], read.report)
+    finally:     # leave the plant analytical-only, as the other tests expect
+        diagnosis_store.frame("DELETE FROM diagnosis_effects WHERE diagnosis_id IN (SELECT d.id FROM diagnoses d "
+                              "JOIN model_versions v ON v.id = d.model_version_id WHERE v.name = 'multibody')")
+        diagnosis_store.frame("DELETE FROM diagnoses WHERE model_version_id IN "
+                              "(SELECT id FROM model_versions WHERE name = 'multibody')")
+        diagnosis_store.frame("DELETE FROM predictions WHERE model_version_id IN "
+                              "(SELECT id FROM model_versions WHERE name = 'multibody')")
+
+
+# --- the documented prevalence queries, against pandas over the base tables ---------------------
+
+def _prevalence(store, column: str) -> pd.DataFrame:
+    """Per analytical-baseline group: every effect concluded anywhere, gear sets diagnosed, missing, fraction."""
+    d = store.table("diagnoses")
+    versions = store.table("model_versions").rename(columns={"id": "model_version_id", "name": "model_version"})
+    d = d[d["status"] == "ok"].merge(versions[["model_version_id", "model_version"]])
+    d = d[d["model_version"] == "analytical"]
+    d[column] = [("(none)" if v is None or (isinstance(v, float) and math.isnan(v)) else str(v)) for v in d[column]]
+    e = store.table("diagnosis_effects").merge(d[["id", column]].rename(columns={"id": "diagnosis_id"}))
+    diagnosed = d.groupby(column).size().rename("n_diagnosed").reset_index()
+    found = e.groupby([column, "effect"]).size().rename("n_missing").reset_index()
+    out = diagnosed.merge(pd.DataFrame({"effect": sorted(e["effect"].unique())}), how="cross")
+    out = out.merge(found, how="left").fillna({"n_missing": 0})
+    out["prevalence"] = out["n_missing"] / out["n_diagnosed"]
+    return out[[column, "effect", "n_diagnosed", "n_missing", "prevalence"]]
+
+
+def test_the_document_has_the_prevalence_queries():
+    assert set(DIAGNOSIS_QUERIES) <= set(documented_queries())
+
+
+@pytest.mark.parametrize("number", DIAGNOSIS_QUERIES)
+def test_documented_prevalence_query_matches_pandas(diagnosis_store, number):
+    got = diagnosis_store.frame(documented_queries()[number])
+    assert_same_rows(got, _prevalence(diagnosis_store, GROUP_OF[number]))
+
+
+@pytest.mark.parametrize("by", [*GROUP_OF.values(), None])
+def test_the_read_sides_prevalence_is_the_views(diagnosis_store, by):
+    with _store(diagnosis_store).connect() as conn:
+        got = queries.effect_prevalence(conn, by)
+    if by is None:
+        want = _prevalence(diagnosis_store, "station")
+        want = want.groupby("effect", as_index=False)[["n_diagnosed", "n_missing"]].sum()
+        want.insert(0, "all", "all")
+        want["prevalence"] = want["n_missing"] / want["n_diagnosed"]
+    else:
+        want = _prevalence(diagnosis_store, by)
+    assert_same_rows(got, want)
