@@ -1,6 +1,6 @@
 """End to end: ``rackqc nightly`` on a generated day of production, against the 10-minute limit.
 
-    python benchmarks/bench_nightly.py [--sets 200,2000] [--plants DIR] [--keep]
+    python benchmarks/bench_nightly.py [--sets 200,2000] [--model all|analytical] [--plants DIR] [--keep]
 
 A plant line makes about 2,000 gear sets a day (a rack-drive and a pinion-drive
 run each, about 4 % re-tested, every CMM report and the product file), and the
@@ -11,7 +11,8 @@ a child process, as the plant's scheduler would. It prints the wall time as a
 ratio to the limit scaled to N (600 s × N / 2,000), the CPU time (of the
 nightly process, and of its whole process tree with the worker pools, sampled:
 half of it is what the run would take on 2 idle cores if it kept both busy), the time at
-which each stage reported its summary line, the peak memory (the largest process,
+which each stage reported its summary line and each stage's share of the wall time
+(ingest, compute with both models or ``--model analytical``, quality, diagnose), the peak memory (the largest process,
 from ``getrusage(RUSAGE_CHILDREN)``, and the whole process tree, sampled), and
 the load average of the machine before and after, since the VM is shared.
 """
@@ -67,14 +68,25 @@ def sample_tree(proc: psutil.Process, cpu: dict[int, float]) -> int:
     return total
 
 
-def run_nightly(inbox: Path, work: Path) -> dict:
+def stage_shares(stages: list[tuple[str, float]], wall: float) -> list[tuple[str, float, float]]:
+    """(stage, seconds, share of the wall time) from the times at which each stage printed its summary:
+    a stage's time runs from the previous stage's line (the first from the start, with the imports)."""
+    out, previous = [], 0.0
+    for stage, at in stages:
+        out.append((stage, at - previous, (at - previous) / wall))
+        previous = at
+    return out
+
+
+def run_nightly(inbox: Path, work: Path, model: str = "all") -> dict:
     """One nightly run on a copy of ``inbox`` in an empty store; times, memory and stage marks."""
     box, data = work / "inbox", work / "data"
     shutil.copytree(inbox, box)
     load_before = os.getloadavg()
     before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
-    proc = subprocess.Popen([sys.executable, "-m", "rackqc.cli", "nightly", str(box), "--data", str(data)],
+    proc = subprocess.Popen([sys.executable, "-m", "rackqc.cli", "nightly", str(box), "--data", str(data),
+                             "--model", model],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     stages: list[tuple[str, float]] = []
     lines: list[str] = []
@@ -111,6 +123,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=11)
     parser.add_argument("--plants", type=Path, default=Path(tempfile.gettempdir()) / "rackqc-nightly-plants",
                         help="where generated plants are kept and reused")
+    parser.add_argument("--model", default="all", choices=["all", "analytical"],
+                        help="the nightly's models: both (the default) or the analytical one alone")
     parser.add_argument("--keep", action="store_true", help="keep each run's store (printed) for inspection")
     args = parser.parse_args()
     rows = []
@@ -119,7 +133,7 @@ def main() -> None:
         files = sum(1 for p in inbox.rglob("*") if p.is_file())
         work = Path(tempfile.mkdtemp(prefix=f"rackqc-bench-nightly-{n}-"))
         try:
-            r = run_nightly(inbox, work)
+            r = run_nightly(inbox, work, args.model)
         finally:
             if args.keep:
                 print(f"store kept in {work}")
@@ -127,12 +141,14 @@ def main() -> None:
                 shutil.rmtree(work, ignore_errors=True)
         limit = LIMIT_S * n / LIMIT_SETS
         marks = ", ".join(f"{stage} done {t:.0f} s" for stage, t in r["stages"])
-        print(f"{n} gear sets ({files} files): exit {r['exit']}, wall {r['wall']:.0f} s = {r['wall'] / limit:.2f}× "
+        print(f"{n} gear sets ({files} files), --model {args.model}: exit {r['exit']}, wall {r['wall']:.0f} s = {r['wall'] / limit:.2f}× "
               f"the limit of {limit:.0f} s; {marks}")
         print(f"    CPU: {r['cpu']:.0f} s in the nightly process, {r['tree_cpu']:.0f} s in its whole process tree "
               f"(on 2 idle cores at best {r['tree_cpu'] / 2:.0f} s = {r['tree_cpu'] / 2 / limit:.2f}× the limit)")
         print(f"    peak memory: {r['peak_process_mb']:.0f} MB largest process, {r['peak_tree_mb']:.0f} MB process tree; "
               f"load average {r['load_before'][0]:.1f} before, {r['load_after'][0]:.1f} after")
+        shares = ", ".join(f"{stage} {t:.0f} s ({share:.0%})" for stage, t, share in stage_shares(r["stages"], r["wall"]))
+        print(f"    stage shares of the wall time: {shares}")
         if r["exit"] not in (0, 3, 4):
             print("\n".join(r["tail"]))
         rows.append((n, r))

@@ -134,6 +134,23 @@ def _expectation(err: dict) -> str:
     return err["msg"].removeprefix("Input should be ")
 
 
+class StoredDesignInvalid(ValueError):
+    """A product design in the store that no longer validates (the message names the product and key)."""
+
+
+def stored_product(product_id: str, design: dict | None) -> Product:
+    """The Product of a design the store holds (``products.design``), or StoredDesignInvalid saying
+    why not: no design file ingested (None), or the first key that does not validate."""
+    if design is None:
+        raise StoredDesignInvalid(f"product {product_id!r} is unknown: no design file was ingested")
+    try:
+        return Product.model_validate(design)
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        raise StoredDesignInvalid(f"product {product_id!r}: the stored design does not validate: key "
+                                  f"'{'.'.join(str(p) for p in first['loc'])}': {first['msg']}") from exc
+
+
 def read_product(path: str | Path) -> Product:
     """Read ``<product>.toml``; raises :class:`ReadError` naming the bad key."""
     path = Path(path)

@@ -178,3 +178,34 @@ def test_the_read_sides_prevalence_is_the_views(diagnosis_store, by):
     else:
         want = _prevalence(diagnosis_store, by)
     assert_same_rows(got, want)
+
+
+def test_a_read_only_database_stops_the_stage_naming_it_and_changes_nothing(diagnosis_store):
+    if diagnosis_store.db.startswith("sqlite"):
+        pytest.skip("a read-only SQLite store needs a read-only mount: tests/reliability/test_store_faults.py")
+    from sqlalchemy import create_engine, text
+    from sqlalchemy.engine import make_url
+
+    from rackqc.pipeline.faults import StorageFault
+
+    url = make_url(diagnosis_store.db)
+    server = create_engine(url.set(database="postgres"), isolation_level="AUTOCOMMIT")   # outside the database
+
+    def read_only(on: str) -> None:
+        with server.connect() as conn:
+            conn.execute(text(f'ALTER DATABASE "{url.database}" SET default_transaction_read_only = {on}'))
+
+    diagnosis_store.frame("UPDATE diagnoses SET input_hash = 'stale'")      # every gear set due
+    before = diagnosis_store.frame("SELECT * FROM diagnoses ORDER BY id")
+    read_only("on")
+    try:
+        with pytest.raises(StorageFault) as fault:
+            run_diagnose_stage(diagnosis_store.data, diagnosis_store.db)
+    finally:
+        read_only("off")
+        server.dispose()
+    name = url.database
+    message = str(fault.value)
+    assert name in message and "the database is read-only" in message and "diagnoses the gear sets left" in message
+    pd.testing.assert_frame_equal(diagnosis_store.frame("SELECT * FROM diagnoses ORDER BY id"), before)
+    assert run_diagnose_stage(diagnosis_store.data, diagnosis_store.db).gear_sets == N_SETS

@@ -1,8 +1,8 @@
-"""The nightly job killed (SIGKILL) in ingest, compute and quality, then run again: the store an uninterrupted night gives.
+"""The nightly job killed (SIGKILL) in ingest, compute, quality and diagnose, then run again: the store an uninterrupted night gives.
 
 tests/ingest/test_crash_safety.py kills ``rackqc ingest`` alone; here the whole
 ``rackqc nightly`` is killed at points chosen from what it has visibly done
-(files archived, prediction files written), so the kills land in every stage,
+(files archived, prediction files written, diagnoses stored), so the kills land in every stage,
 and the final store is compared table by table, Parquet file by Parquet file
 (:mod:`storedump`). ``rackqc diagnose --all`` only reads: killed anywhere it
 leaves the store, its files and the SQLite file byte for byte as they were.
@@ -22,6 +22,7 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
+from sqlalchemy import create_engine, text
 
 from rackqc.sample_data.plant import generate_plant
 
@@ -33,7 +34,7 @@ N_SETS = 8
 #: Where to kill: the stage, and how much of it must be visibly done first (fraction of predictions; ingest: its first samples written).
 #: Files are archived a batch (16) at a time, so archived files say too late where ingest is. Prediction
 #: files come a few ms apart (no fsync each): after 70 % of them the rest were written within the kill's delay.
-KILL_POINTS = (("ingest", None), ("compute", 0.2), ("compute", 0.4), ("quality", 1.0))
+KILL_POINTS = (("ingest", None), ("compute", 0.2), ("compute", 0.4), ("quality", 1.0), ("diagnose", 1))
 
 
 def cli(*args: str) -> list[str]:
@@ -63,6 +64,21 @@ def sqlite_night(plant, tmp_path_factory) -> tuple[Path, Path]:
 def _night(inbox: Path, data: Path, url: str) -> None:
     done = subprocess.run(cli("nightly", str(inbox), "--data", str(data), "--db", url), capture_output=True)
     assert done.returncode == 0, done.stderr.decode()[-2000:]
+
+
+def _diagnoses(url: str):
+    """A function: how many diagnoses the store at ``url`` holds now (0 before the table exists)."""
+    engine = create_engine(url)
+
+    def count_rows() -> int:
+        try:
+            with engine.connect() as conn:
+                return conn.execute(text("SELECT COUNT(*) FROM diagnoses")).scalar_one()
+        except Exception:  # noqa: BLE001 - no database or no table yet: nothing diagnosed
+            return 0
+
+    count_rows.dispose = engine.dispose
+    return count_rows
 
 
 def _kill_when(command: list[str], ready, rng: random.Random, timeout: float = 120) -> bool:
@@ -97,7 +113,10 @@ def test_nightly_killed_in_every_stage_then_rerun_equals_uninterrupted(plant, sq
     rng = random.Random(20261214)
     landed = Counter()
     for stage, fraction in KILL_POINTS:
-        if stage == "ingest":
+        diagnosed = _diagnoses(url)
+        if stage == "diagnose":     # diagnoses live in SQL alone: the first gear set's committed
+            ready = lambda: diagnosed() >= fraction  # noqa: E731
+        elif stage == "ingest":
             # Samples on disk, not files archived: a batch of 16 files is archived at once, and
             # after the first batch of this small inbox the rest ingests within the kill's delay.
             ready = lambda: count(data / "series", "*.parquet") >= 1  # noqa: E731
@@ -106,11 +125,13 @@ def test_nightly_killed_in_every_stage_then_rerun_equals_uninterrupted(plant, sq
         if _kill_when(cli("nightly", str(inbox), "--data", str(data), "--db", url), ready, rng):
             # The stage it was in, from what it had done when it died.
             landed["ingest" if count(inbox) else "compute" if count(
-                data / "series" / "predictions", "*.parquet") < n_predictions else "quality"] += 1
+                data / "series" / "predictions", "*.parquet") < n_predictions else
+                   "diagnose" if diagnosed() else "quality"] += 1
+        diagnosed.dispose()
     _night(inbox, data, url)
 
     print(f"kills landed by stage: {dict(landed)}")   # docs/reliability.md quotes these (pytest -s)
-    assert landed["ingest"] >= 1 and landed["compute"] >= 1, landed
+    assert landed["ingest"] >= 1 and landed["compute"] >= 1 and landed["diagnose"] >= 1, landed
     assert store_dump(url, [inbox, data]) == expected
     assert parquet_files(data / "series") == expected_files          # none lost, none orphaned, same bytes
     assert count(inbox) == 0 and count(data / "archive") == n_files

@@ -16,12 +16,11 @@ from functools import lru_cache
 
 import numpy as np
 import pandas as pd
-from pydantic import ValidationError
 from sqlalchemy.orm import Session, sessionmaker
 
 from rackqc.db.engine import read_only_engine, session_factory
 from rackqc.db.series import PREDICTIONS_DIR, SeriesStore
-from rackqc.domain.product import Product
+from rackqc.domain.product import Product, StoredDesignInvalid, stored_product
 from rackqc.physics.geometry import RackGeometry
 from rackqc.pipeline.compute.inputs import RunInput, kinematics, load_report
 from rackqc.pipeline.compute.models import Predictor, predictor
@@ -98,15 +97,10 @@ def compute_gear_set(task: GearSetTask, sessions: sessionmaker[Session], series:
 
 
 def _product(task: GearSetTask) -> Product:
-    if task.design is None:
-        raise PredictionFailed(f"product {task.product_id!r} is unknown: no design file was ingested")
     try:
-        return Product.model_validate(task.design)
-    except ValidationError as exc:
-        first = exc.errors()[0]
-        where = ".".join(str(part) for part in first["loc"])
-        raise PredictionFailed(f"product {task.product_id!r}: the stored design does not validate: "
-                               f"key '{where}': {first['msg']}") from exc
+        return stored_product(task.product_id, task.design)
+    except StoredDesignInvalid as exc:
+        raise PredictionFailed(str(exc)) from exc
 
 
 def _compute_job(job: Job, loaded: _Loaded) -> dict:

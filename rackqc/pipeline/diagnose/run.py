@@ -28,7 +28,6 @@ from functools import lru_cache
 
 import numpy as np
 import pandas as pd
-from pydantic import ValidationError
 from sqlalchemy import Connection, Engine, delete, insert, select
 
 from rackqc.db import models as m
@@ -36,7 +35,7 @@ from rackqc.db.engine import read_only_engine, session_factory
 from rackqc.db.series import SeriesStore
 from rackqc.domain.channels import CHANNELS, PREDICTED, RECORDED, BenchTest, align_free_zero
 from rackqc.domain.kinematics import Kinematics
-from rackqc.domain.product import Product
+from rackqc.domain.product import Product, StoredDesignInvalid, stored_product
 from rackqc.physics.geometry import RackGeometry
 from rackqc.pipeline.diagnose.diagnosis import diagnose
 from rackqc.pipeline.diagnose.rundata import RunData, measured_channels, stored_run_data
@@ -224,8 +223,8 @@ def diagnose_gear_set(task: GearSetTask, conn: Connection, series: SeriesStore
     set becomes its error rows, naming it and the run, and never stops the batch."""
     out = []
     try:
-        product = _product(task)
-    except ValueError as exc:
+        product = stored_product(task.product_id, task.design)
+    except StoredDesignInvalid as exc:
         return task.serial, [(_row(task, job, "error", f"{_where(task, job)}: {exc}"), []) for job in task.jobs]
     racks: dict[int | None, RackGeometry] = {}
     samples = {}
@@ -286,17 +285,6 @@ def _row(task: GearSetTask, job: Job, status: str, error: str | None) -> dict:
 def _where(task: GearSetTask, job: Job) -> str:
     return (f"gear set {task.serial}, {TEST.replace('_', ' ')} run at {job.started_at:%Y-%m-%d %H:%M:%S}, "
             f"baseline {job.version}")
-
-
-def _product(task: GearSetTask) -> Product:
-    if task.design is None:
-        raise ValueError(f"product {task.product_id!r} is unknown: no design file was ingested")
-    try:
-        return Product.model_validate(task.design)
-    except ValidationError as exc:
-        first = exc.errors()[0]
-        raise ValueError(f"product {task.product_id!r}: the stored design does not validate: key "
-                         f"'{'.'.join(str(p) for p in first['loc'])}': {first['msg']}") from exc
 
 
 def _rack(conn: Connection, report_id: int | None, product: Product) -> RackGeometry:

@@ -29,13 +29,12 @@ from dataclasses import dataclass, field
 from typing import Callable, Iterator, Sequence
 
 import pandas as pd
-from pydantic import ValidationError
 from sqlalchemy import Connection, Engine, delete, insert, select
 
 from rackqc.db import models as m
 from rackqc.db.engine import session_factory
 from rackqc.db.series import SeriesStore
-from rackqc.domain.product import Product
+from rackqc.domain.product import Product, StoredDesignInvalid, stored_product
 from rackqc.physics.geometry import RackGeometry
 from rackqc.pipeline.compute.inputs import report_key
 from rackqc.pipeline.compute.versions import baseline, ensure_versions
@@ -139,11 +138,9 @@ def _products(designs: dict) -> tuple[dict[str, Product], dict[str, str]]:
     good, bad = {}, {}
     for pid, design in designs.items():
         try:
-            good[pid] = Product.model_validate(design)
-        except ValidationError as exc:
-            first = exc.errors()[0]
-            bad[pid] = (f"product {pid!r}: the stored design does not validate: key "
-                        f"'{'.'.join(str(p) for p in first['loc'])}': {first['msg']}")
+            good[pid] = stored_product(pid, design)
+        except StoredDesignInvalid as exc:
+            bad[pid] = str(exc)
     return good, bad
 
 
