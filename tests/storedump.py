@@ -22,6 +22,10 @@ from sqlalchemy.engine import make_url
 
 from rackqc.db import models
 
+#: Tables of fitted numbers, compared to this many significant digits: a diagnosis's least-squares
+#: fits come out an ulp apart in two processes that ran other work before (seen in the kill test),
+#: where the models' own predictions are reproducible to the bit.
+ROUNDED_TABLES, DIGITS = {"diagnoses", "diagnosis_effects"}, 10
 #: Columns that hold when something ran, not what it found.
 CLOCK_COLUMNS = {"created_at", "computed_at", "finished_at", "graded_at"}
 CLOCK_BY_TABLE = {("ingest_log", "started_at")}
@@ -38,7 +42,8 @@ def store_dump(url: str, roots: list[Path]) -> dict:
             if table.name == "alembic_version":
                 continue
             kept = [c for c in table.columns if not _surrogate(c) and not _clock(table.name, c)]
-            dump[table.name] = Counter(tuple(_plain(v, roots) for v in row)
+            digits = DIGITS if table.name in ROUNDED_TABLES else None
+            dump[table.name] = Counter(tuple(_plain(v, roots, digits) for v in row)
                                        for row in conn.execute(select(*kept)))
         P, R, V = models.Prediction, models.BenchRun, models.ModelVersion
         dump["predictions linked"] = Counter(conn.execute(
@@ -64,7 +69,11 @@ def _clock(table: str, column) -> bool:
     return isinstance(column.type, DateTime) and (column.name in CLOCK_COLUMNS or (table, column.name) in CLOCK_BY_TABLE)
 
 
-def _plain(value, roots: list[Path]):
+def _plain(value, roots: list[Path], digits: int | None = None):
+    if digits is not None:
+        if isinstance(value, str) and value.startswith(("{", "[")):
+            value = json.loads(value)            # a JSON column SQLite hands back as text
+        value = _rounded(value, digits)
     if isinstance(value, (dict, list)):
         value = json.dumps(value, sort_keys=True)
     if isinstance(value, str):
@@ -91,3 +100,14 @@ def second_database(db_url: str, tmp_path: Path, request) -> str:
 
     request.addfinalizer(drop)
     return url.set(database=name).render_as_string(hide_password=False)
+
+
+def _rounded(value, digits: int):
+    """Every float in ``value`` (nested in dicts and lists too) to ``digits`` significant digits."""
+    if isinstance(value, float):
+        return float(f"{value:.{digits}g}")
+    if isinstance(value, dict):
+        return {k: _rounded(v, digits) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_rounded(v, digits) for v in value]
+    return value

@@ -41,6 +41,13 @@ def cli(*args: str) -> list[str]:
     return [sys.executable, "-m", "rackqc.cli", *args]
 
 
+def nightly(inbox: Path, data: Path, url: str) -> list[str]:
+    """The nightly job on the analytical model alone: the multibody model (~0.5 s CPU a run today)
+    would make each night minutes on a shared machine, and compute's crash safety is the same code
+    for both models; every later stage runs as in production."""
+    return cli("nightly", str(inbox), "--data", str(data), "--db", url, "--model", "analytical")
+
+
 def count(folder: Path, pattern: str = "*") -> int:
     return sum(1 for p in folder.rglob(pattern) if p.is_file() and not p.name.startswith(".")) if folder.exists() else 0
 
@@ -62,7 +69,7 @@ def sqlite_night(plant, tmp_path_factory) -> tuple[Path, Path]:
 
 
 def _night(inbox: Path, data: Path, url: str) -> None:
-    done = subprocess.run(cli("nightly", str(inbox), "--data", str(data), "--db", url), capture_output=True)
+    done = subprocess.run(nightly(inbox, data, url), capture_output=True)
     assert done.returncode == 0, done.stderr.decode()[-2000:]
 
 
@@ -122,7 +129,7 @@ def test_nightly_killed_in_every_stage_then_rerun_equals_uninterrupted(plant, sq
             ready = lambda: count(data / "series", "*.parquet") >= 1  # noqa: E731
         else:
             ready = lambda: count(data / "series" / "predictions", "*.parquet") >= fraction * n_predictions  # noqa: E731
-        if _kill_when(cli("nightly", str(inbox), "--data", str(data), "--db", url), ready, rng):
+        if _kill_when(nightly(inbox, data, url), ready, rng):
             # The stage it was in, from what it had done when it died.
             landed["ingest" if count(inbox) else "compute" if count(
                 data / "series" / "predictions", "*.parquet") < n_predictions else
