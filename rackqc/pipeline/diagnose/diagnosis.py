@@ -14,6 +14,7 @@ from dataclasses import asdict, dataclass, field
 from typing import Iterable, Mapping, Sequence
 
 import numpy as np
+from threadpoolctl import threadpool_limits
 
 from rackqc.domain.kinematics import Kinematics, mesh_phase
 from rackqc.domain.product import Product
@@ -125,7 +126,18 @@ def diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     positions carry the CMM-scatter part of the noise model).
     baseline_prediction: the model's prediction on ``run_data.kinematics``.
     model: name of the baseline model, for the report.
+
+    Runs on one BLAS thread, wherever it is called: a fit's last digits follow the thread count, so
+    the stored diagnosis (a pool's worker or the stage's own process), ``rackqc diagnose`` and the
+    pages give the same numbers for the same run.
     """
+    with threadpool_limits(1):
+        return _diagnose(run_data, product, rack, baseline_prediction, effects, model, threshold, plugins)
+
+
+def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
+              baseline_prediction: Prediction | Mapping[str, np.ndarray], effects: Iterable[EffectSpec] | None,
+              model: str, threshold: float, plugins: Sequence[str | os.PathLike] | None) -> Diagnosis:
     problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins)
     selection = forward_select(problem, threshold=threshold)
     remaining = model_residuals(problem, selection.final)

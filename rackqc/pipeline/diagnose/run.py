@@ -29,7 +29,6 @@ from functools import lru_cache
 import numpy as np
 import pandas as pd
 from sqlalchemy import Connection, Engine, delete, insert, select
-from threadpoolctl import threadpool_limits
 
 from rackqc.db import models as m
 from rackqc.db.engine import read_only_engine, session_factory
@@ -303,9 +302,7 @@ def _results(tasks: list[GearSetTask], engine: Engine, series: SeriesStore, work
     if not tasks:
         return
     if workers <= 1 or len(tasks) <= 1:
-        # One BLAS thread, as in a pool's workers: a fit's last digits follow the thread count, and a
-        # night of 39 gear sets (here) must store what one of 41 (in a pool) stores for the same run.
-        with engine.connect() as conn, threadpool_limits(1):
+        with engine.connect() as conn:
             for task in tasks:
                 yield diagnose_gear_set(task, conn, series)
         return
