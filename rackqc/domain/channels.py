@@ -10,8 +10,11 @@ header (µm, N·m).
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
+
+import numpy as np
 
 
 class BenchTest(StrEnum):
@@ -199,3 +202,16 @@ def shown(value: float | None, resolution: float) -> str:
 def compound_symbol(unit: str) -> str:
     """:func:`symbol` of each part of a compound unit code: 'um/s' -> 'µm/s', 'N*m/deg' -> 'N·m/deg'."""
     return "/".join(symbol(part) for part in unit.split("/"))
+
+
+def align_free_zero(measured: Mapping[str, np.ndarray], predicted: Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """``predicted`` with each :data:`FREE_ZERO` channel shifted by one constant (the mean of
+    measured − predicted, in the channel's unit) onto the measurement: a file's zero of yoke
+    travel and rack roll is arbitrary, so only the shape of a prediction is compared."""
+    out = dict(predicted)
+    for name in FREE_ZERO:
+        if name in measured and name in predicted:
+            diff = np.asarray(measured[name], float) - np.asarray(predicted[name], float)
+            if np.isfinite(diff).any():
+                out[name] = np.asarray(predicted[name], float) + float(np.nanmean(diff))
+    return out
