@@ -24,7 +24,7 @@ from rackqc.pipeline.diagnose import (
 from rackqc.pipeline.diagnose.diagnosis import prepare
 from rackqc.pipeline.diagnose.fit import fit_model, model_residuals
 from rackqc.pipeline.diagnose.rundata import SHORT_NAMES
-from rackqc.read.gearset import ANALYTICAL, WITH_EFFECTS, GearSetView, align
+from rackqc.read.gearset import ANALYTICAL, MULTIBODY, WITH_EFFECTS, GearSetView, align, analytical, multibody
 
 #: The run diagnosis reads: the rack drive has both strokes and every pinion angle.
 TEST = "rack_drive"
@@ -39,10 +39,27 @@ def run_data(view: GearSetView, test: str = TEST) -> RunData:
     return RunData(view.info["serial"], test, run.kinematics, run.measured(), meta)
 
 
+def model_baseline(view: GearSetView, model: str = ANALYTICAL, test: str = TEST) -> dict[str, np.ndarray]:
+    """The run's prediction by ``model`` with the model's own zero: what effects are fitted to.
+
+    Not the aligned prediction the pages plot: an effect that multiplies the baseline (a gain) would
+    multiply the file's arbitrary zero too; the offsets are nuisance parameters of the fit instead.
+    The stored prediction when the view has one, else the model run here (and kept in the view, the
+    aligned one beside it for display).
+    """
+    run = view.runs[test]
+    if model not in run.baselines:
+        if model not in (ANALYTICAL, MULTIBODY):
+            raise ValueError(f"unknown model {model!r}: the models are {ANALYTICAL!r} and {MULTIBODY!r}")
+        run.baselines[model] = multibody(view.product, view.rack, run.kinematics, test) if model == MULTIBODY \
+            else analytical(view.product, view.rack, run.kinematics)
+        run.predictions.setdefault(model, align(run.measured(), run.baselines[model]))
+    return run.baselines[model]
+
+
 def diagnosis_report(view: GearSetView, test: str = TEST) -> dict:
     """The diagnosis of the run against every registered effect, as :meth:`Diagnosis.to_dict`."""
-    run = view.runs[test]
-    return diagnose(run_data(view, test), view.product, view.rack, run.predictions[ANALYTICAL]).to_dict()
+    return diagnose(run_data(view, test), view.product, view.rack, model_baseline(view, ANALYTICAL, test)).to_dict()
 
 
 @dataclass(frozen=True, eq=False)
@@ -65,8 +82,7 @@ class Switched:
 
 def switch(view: GearSetView, effects: Sequence[str], test: str = TEST) -> Switched:
     """Fit ``effects`` to the run and score them out of sample against the baseline."""
-    run, rd = view.runs[test], run_data(view, test)
-    baseline = run.predictions[ANALYTICAL]
+    rd, baseline = run_data(view, test), model_baseline(view, ANALYTICAL, test)
     problem = prepare(rd, view.product, view.rack, baseline, list(effects))
     names = list(problem.terms)
     before, after = fit_model(problem, []), fit_model(problem, names)
@@ -83,10 +99,9 @@ def switch(view: GearSetView, effects: Sequence[str], test: str = TEST) -> Switc
 
 def with_effects(view: GearSetView, switched: Switched, test: str = TEST) -> dict[str, np.ndarray]:
     """The analytical prediction plus the fitted effects, zeros aligned as every prediction shown."""
-    run = view.runs[test]
     predicted = {c: np.asarray(v, float) + switched.contributions.get(c, 0.0)
-                 for c, v in run.predictions[ANALYTICAL].items()}
-    return align(run.measured(), predicted)
+                 for c, v in model_baseline(view, ANALYTICAL, test).items()}
+    return align(view.runs[test].measured(), predicted)
 
 
 def add_effects_prediction(view: GearSetView, effects: Sequence[str], test: str = TEST) -> Switched:
@@ -157,7 +172,7 @@ def ladder(views: Sequence[GearSetView], order: Sequence[str],
     for view in views:
         if test not in view.runs:
             continue
-        rd, baseline = run_data(view, test), view.runs[test].predictions[ANALYTICAL]
+        rd, baseline = run_data(view, test), model_baseline(view, ANALYTICAL, test)
         for k, effects in enumerate(steps):
             model = ANALYTICAL + "".join(f" + {e}" for e in effects)
             for channel, error in out_of_sample_error(rd, view.product, view.rack, baseline, effects).items():

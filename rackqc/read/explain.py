@@ -94,20 +94,15 @@ def diagnose_view(view, model: str = "analytical", plugins: Sequence[str | os.Pa
     ``stored_versions`` has it; else the model is run here on the same CMM report.
     """
     from rackqc.pipeline.diagnose import diagnose
-    from rackqc.read.diagnosis import run_data
-    from rackqc.read.gearset import align, analytical, multibody
+    from rackqc.read.diagnosis import model_baseline, run_data
 
     if TEST not in view.runs:
         raise LookupError(f"Gear set '{view.info['serial']}' has no {TEST} run.")
     run = view.runs[TEST]
-    source = "stored" if model in stored_versions and model in run.predictions else "computed"
-    if model not in run.predictions:
-        if model not in ("analytical", "multibody"):
-            raise ValueError(f"unknown model {model!r}")
-        predict = multibody(view.product, view.rack, run.kinematics, TEST) if model == "multibody" else \
-            analytical(view.product, view.rack, run.kinematics)
-        run.predictions[model] = align(run.measured(), predict)
-    result = diagnose(run_data(view, TEST), view.product, view.rack, run.predictions[model], model=model,
+    source = "stored" if model in stored_versions and model in run.baselines else "computed"
+    # The model's own prediction, not the aligned one the pages plot: offsets are the fit's nuisance.
+    baseline = model_baseline(view, model, TEST)
+    result = diagnose(run_data(view, TEST), view.product, view.rack, baseline, model=model,
                       plugins=plugin_list(plugins))
     return GearSetDiagnosis(result.to_dict(), source)
 

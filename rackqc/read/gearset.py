@@ -45,7 +45,12 @@ class NotInStore(LookupError):
 
 @dataclass(frozen=True, eq=False)
 class RunView:
-    """One bench run: samples, motion, and per model its predicted channels (zeros aligned)."""
+    """One bench run: samples, motion, and per model its predicted channels.
+
+    predictions: zeros aligned onto the measurement, for display and flags (:func:`align`).
+    baselines: the same predictions with the model's own zero, what diagnosis fits effects to
+    (an effect multiplying the baseline must not multiply a file's arbitrary zero too).
+    """
 
     run_id: int
     test: str
@@ -55,6 +60,7 @@ class RunView:
     data: pd.DataFrame
     kinematics: Kinematics
     predictions: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
+    baselines: dict[str, dict[str, np.ndarray]] = field(default_factory=dict)
 
     def measured(self) -> dict[str, np.ndarray]:
         return {c: self.data[c].to_numpy(float) for c in CHECK_CHANNEL.values() if c in self.data}
@@ -155,10 +161,11 @@ def build_view(info: dict, product: Product, reports: pd.DataFrame, values: pd.D
         mine = stored[(stored["bench_run_id"] == row.id) & (stored["status"] == "ok")] if stored is not None else ()
         for p in getattr(mine, "itertuples", lambda: ())():
             frame = read_run(p.series_path)
-            view.predictions[p.version] = align(view.measured(), {c: frame[c].to_numpy(float)
-                                                                  for c in CHECK_CHANNEL.values() if c in frame})
+            view.baselines[p.version] = {c: frame[c].to_numpy(float) for c in CHECK_CHANNEL.values() if c in frame}
+            view.predictions[p.version] = align(view.measured(), view.baselines[p.version])
         if ANALYTICAL not in view.predictions:
-            view.predictions[ANALYTICAL] = align(view.measured(), analytical(product, rack, kin))
+            view.baselines[ANALYTICAL] = analytical(product, rack, kin)
+            view.predictions[ANALYTICAL] = align(view.measured(), view.baselines[ANALYTICAL])
         views[row.test] = view
     return GearSetView(info, product, report.to_dict(), cmm, rack, dict(sorted(views.items(), reverse=True)),
                        iso_class(product, rack))

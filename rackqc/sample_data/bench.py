@@ -23,6 +23,7 @@ from rackqc.domain.kinematics import Kinematics
 from rackqc.domain.product import Product
 from rackqc.effects.base import Effect, EffectContext
 from rackqc.physics.geometry import RackGeometry
+from rackqc.sample_data.hidden import ar1_noise
 from rackqc.sample_data.writers._bench import TEST_CHANNELS
 
 ROLL_RESOLUTION_DEG = 0.0002
@@ -57,11 +58,14 @@ def draw_offsets(test: str, rng: np.random.Generator, pinion_zero_at_start: bool
 def bench_channels(product: Product, test: str, kin_file: Kinematics, rack: RackGeometry,
                    baseline: Mapping[str, np.ndarray], effects: Sequence[tuple[Effect, Mapping[str, float]]],
                    offsets: Mapping[str, float], noise: Mapping[str, float],
-                   rng: np.random.Generator) -> dict[str, np.ndarray]:
+                   rng: np.random.Generator,
+                   coloured: Mapping[str, tuple[float, float]] | None = None) -> dict[str, np.ndarray]:
     """The recorded channels of one run, canonical units, in the bench's channel order.
 
     ``baseline`` is the model's prediction for the true rack (1-D arrays);
-    ``effects`` pairs each hidden effect with its parameters in the file frame.
+    ``effects`` pairs each hidden effect with its parameters in the file frame;
+    ``coloured``: channel -> (φ, σ) of AR(1) sensor noise added to the white noise (slow drift,
+    vibration of the transducer), drawn after it so that the white noise is the same with and without.
     """
     recorded = TEST_CHANNELS[test]
     signal = {ch: np.array(baseline[ch], dtype=float) for ch in NOISY if ch in recorded}
@@ -73,6 +77,9 @@ def bench_channels(product: Product, test: str, kin_file: Kinematics, rack: Rack
     n = len(kin_file.time_s)
     for ch in signal:
         signal[ch] += offsets.get(ch, 0.0) + rng.normal(0.0, noise[ch], n)
+    for ch, (phi, sigma) in (coloured or {}).items():
+        if ch in signal:
+            signal[ch] += ar1_noise(phi, sigma, n, rng)
     if "rack_roll" in signal:
         signal["rack_roll"] = np.round(signal["rack_roll"] / ROLL_RESOLUTION_DEG) * ROLL_RESOLUTION_DEG
     theta = kin_file.pinion_angle_deg

@@ -56,7 +56,7 @@ import zlib
 from dataclasses import dataclass, field
 from datetime import datetime, timedelta
 from pathlib import Path
-from typing import Iterable, Sequence
+from typing import Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -76,7 +76,15 @@ from rackqc.sample_data.bench import (
     nominal_kinematics,
 )
 from rackqc.sample_data.design import DEFAULT_PRODUCT, space_positions_mm
-from rackqc.sample_data.hidden import PER_RUN, draw_params, hidden_effects
+from rackqc.sample_data.hidden import (
+    OUTSIDE_EFFECTS,
+    PER_RUN,
+    draw_model_errors,
+    draw_params,
+    erroneous_prediction,
+    hidden_effects,
+    outside_effects,
+)
 from rackqc.sample_data.racks import CMM_SCATTER, Batch, TrueRack, characteristics, draw_batch, make_rack, measure
 from rackqc.sample_data.stations import BENCH_STATIONS, CMM_MACHINES, BenchStation, CmmMachine
 from rackqc.sample_data.writers import (
@@ -100,7 +108,7 @@ PINION_DRIVE_AFTER = timedelta(minutes=2)
 CHUNK_SETS = 64                   # gear sets predicted per population call
 
 # Stream numbers of the seeded Generators (one idea each, so adding one never shifts another).
-_BATCHES, _FILES, _RACK, _PLAN, _CMM, _BENCH, _EFFECT, _RUN_EFFECT = range(8)
+_BATCHES, _FILES, _RACK, _PLAN, _CMM, _BENCH, _EFFECT, _RUN_EFFECT, _MODEL_ERROR, _COLOURED = range(10)
 
 
 @dataclass
@@ -138,12 +146,14 @@ class _GearSet:
     reports: list[_Report]
     runs: list[_Run]
     effects: dict = field(default_factory=dict)     # hidden effects' parameters, assembly frame
+    model_errors: dict = field(default_factory=dict)  # the bench model's errors (hidden.MODEL_ERRORS)
 
 
 def generate_plant(out_dir: str | Path, n_sets: int, seed: int, hidden: Sequence[str] = (),
                    start: datetime = datetime(2026, 11, 30, 6, 0), sets_per_day: int = 120,
                    product: Product | None = None, overwrite: bool = False,
-                   mesh_phase: float | None = None) -> dict:
+                   mesh_phase: float | None = None, model_errors: Sequence[str] = (),
+                   coloured_noise: Mapping[str, tuple[float, float]] | None = None) -> dict:
     """Write a plant's inbox and its truth; return the truth (the content of truth.json).
 
     Parameters
@@ -160,6 +170,12 @@ def generate_plant(out_dir: str | Path, n_sets: int, seed: int, hidden: Sequence
         mesh at this phase (rack pitches, 0–0.5, :func:`rackqc.domain.kinematics.mesh_phase`) instead
         of at random: 0 is where a per-tooth pattern is hardest to tell from CMM scatter
         (docs/diagnosis.md); the tooth the file calls tooth 1 stays random
+    model_errors : names of :data:`rackqc.sample_data.hidden.MODEL_ERRORS` (``engagement_shape``, ``gain``,
+        ``position_shift``): the bench follows a model that differs from the seed's analytical one by
+        these, each drawn per gear set (truth: ``gear_sets[].model_errors``); ``hidden`` may also name
+        effects no catalogue has (:data:`rackqc.sample_data.hidden.OUTSIDE_EFFECTS`)
+    coloured_noise : channel -> (φ, σ): AR(1) sensor noise (σ its standard deviation, channel unit)
+        added to every rack drive's white noise (truth: ``runs[].coloured_noise``)
     """
     product = product or DEFAULT_PRODUCT
     effects = _hidden_effects(hidden, product)
@@ -171,7 +187,9 @@ def generate_plant(out_dir: str | Path, n_sets: int, seed: int, hidden: Sequence
     _measure(sets, product, seed)
     _write_cmm(sets, product, seed, inbox / "cmm")
     write_product(inbox / "products" / f"{product.id}.toml", product)
-    runs_truth = _write_bench(sets, product, seed, effects, inbox / "bench", mesh_phase)
+    for gs in sets:
+        gs.model_errors = draw_model_errors(model_errors, _rng(seed, _MODEL_ERROR, gs.index))
+    runs_truth = _write_bench(sets, product, seed, effects, inbox / "bench", mesh_phase, dict(coloured_noise or {}))
 
     truth = _truth(sets, product, seed, hidden=list(effects), start=start, sets_per_day=sets_per_day,
                    batches=batches, runs_truth=runs_truth)
@@ -217,17 +235,19 @@ def _hidden_effects(names: Sequence[str], product: Product) -> dict[str, Effect]
     """Instances of the named effects: built-ins as :func:`rackqc.sample_data.hidden.hidden_effects`, others
     from the effect registry (plug-ins)."""
     names = list(dict.fromkeys(names))
-    plugins = [n for n in names if n not in BUILTIN_EFFECTS]
+    outside = outside_effects(names, product)
+    plugins = [n for n in names if n not in BUILTIN_EFFECTS and n not in outside]
     registry = available_effects() if plugins else {}
     unknown = [n for n in plugins if n not in registry]
     if unknown:
         raise ValueError(f"unknown hidden effect(s) {unknown}; registered effects are {sorted(available_effects())}")
     builtin = hidden_effects([n for n in names if n in BUILTIN_EFFECTS], product)
-    return {n: builtin[n] if n in builtin else for_product(registry[n], product) for n in names}
+    return {n: builtin[n] if n in builtin else outside[n] if n in outside else for_product(registry[n], product)
+            for n in names}
 
 
 def _draw(name: str, effect: Effect, product: Product, rng: np.random.Generator) -> dict[str, float]:
-    if name in BUILTIN_EFFECTS:
+    if name in BUILTIN_EFFECTS or name in OUTSIDE_EFFECTS:
         return draw_params(name, effect, product, rng)
     sample = getattr(effect, "sample_params", None)
     params = sample(rng, product) if sample else plugin_params(effect, rng)
@@ -397,7 +417,8 @@ def _write_calypso_reports(reports: list[_Report], product: Product, machine: Cm
 # --- bench files ------------------------------------------------------------------------
 
 def _write_bench(sets: list[_GearSet], product: Product, seed: int, effects: dict,
-                 folder: Path, mesh_phase: float | None = None) -> dict[str, list[dict]]:
+                 folder: Path, mesh_phase: float | None = None,
+                 coloured: dict | None = None) -> dict[str, list[dict]]:
     """Write every run; return per gear set the truth of its runs."""
     kins = nominal_kinematics(product)
     truth: dict[str, list[dict]] = {}
@@ -410,14 +431,17 @@ def _write_bench(sets: list[_GearSet], product: Product, seed: int, effects: dic
                           for name, e in effects.items() if name not in PER_RUN}
             gs.effects = set_params
             truth[gs.serial] = [
-                _write_run(gs, run, n, product, kins[run.test], {ch: v[row] for ch, v in predicted[run.test].items()},
-                           effects, set_params, seed, folder, mesh_phase)
+                _write_run(gs, run, n, product, kins[run.test],
+                           erroneous_prediction(product, gs.rack.geometry, kins[run.test].rack_position_mm,
+                                                gs.model_errors, {ch: v[row] for ch, v in predicted[run.test].items()}),
+                           effects, set_params, seed, folder, mesh_phase, coloured)
                 for n, run in enumerate(gs.runs)]
     return truth
 
 
 def _write_run(gs: _GearSet, run: _Run, n: int, product: Product, kin, baseline: dict, effects: dict,
-               set_params: dict, seed: int, folder: Path, mesh_phase: float | None = None) -> dict:
+               set_params: dict, seed: int, folder: Path, mesh_phase: float | None = None,
+               coloured: dict | None = None) -> dict:
     rng = _rng(seed, _BENCH, gs.index, n)
     offsets = draw_offsets(run.test, rng, run.station.pinion_zero_at_start)
     if mesh_phase is not None and run.test == "rack_drive":
@@ -430,9 +454,10 @@ def _write_run(gs: _GearSet, run: _Run, n: int, product: Product, kin, baseline:
         if isinstance(effect, PinionLockedEffect):
             params = effect.shift_pinion_zero(params, _frame_shift(effect, offsets["pinion_angle"]))
         file_params[name] = params
+    coloured = coloured if run.test == "rack_drive" else {}
     data = bench_channels(product, run.test, kin_file, gs.rack.geometry, baseline,
                           [(effects[name], p) for name, p in file_params.items()],
-                          offsets, run.station.noise, rng)
+                          offsets, run.station.noise, rng, coloured)
 
     spec = run.station.file_for(run.test)
     name = f"{gs.serial}_{run.test}" + ("" if run.attempt == 1 else f"_{run.attempt}") + f".{spec.format}"
@@ -452,6 +477,8 @@ def _write_run(gs: _GearSet, run: _Run, n: int, product: Product, kin, baseline:
         "offsets": dict(offsets),
         "noise": {ch: s for ch, s in run.station.noise.items() if ch in recorded},
         "effects": {name: dict(p) for name, p in file_params.items()},
+        "coloured_noise": {ch: {"phi": phi, "sigma": sigma} for ch, (phi, sigma) in (coloured or {}).items()
+                           if ch in recorded},
     }
 
 
@@ -514,6 +541,7 @@ def _truth(sets: list[_GearSet], product: Product, seed: int, hidden: list[str],
             "rack_serial": gs.rack.serial, "pinion_serial": gs.pinion_serial,
             "files": sorted({r.file for r in gs.reports} | {run["file"] for run in runs}),
             "effects": {name: dict(p) for name, p in gs.effects.items()},
+            "model_errors": dict(gs.model_errors),
             "runs": runs,
         }
     return {

@@ -1,0 +1,96 @@
+"""Issue 13, part 6: the effect context's baseline is the model's own prediction.
+
+The bench files' zeros of roll and yoke are arbitrary; the pages show predictions shifted onto
+the measurement (``gearset.align``), but an effect that multiplies the baseline must see the
+model's own numbers, or it multiplies the file's zero too. Checked through the read side (the
+store, ``rackqc diagnose``'s own ``diagnose_serial``) on a plant whose roll follows the prediction
+with a gain that changes along the stroke, fitted by that effect written as a plug-in.
+"""
+
+from __future__ import annotations
+
+import json
+import textwrap
+
+import numpy as np
+import pytest
+
+from rackqc.config import Settings
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.read.database import Store
+from rackqc.pipeline.diagnose import diagnose
+from rackqc.read.diagnosis import model_baseline, run_data
+from rackqc.read.explain import diagnose_serial
+from rackqc.read.gearset import load_gear_set
+from rackqc.sample_data.plant import generate_plant
+
+from dashboard_store import ingest_copy
+
+N_SETS = 3
+PLUGIN = textwrap.dedent('''
+    """The roll follows the prediction with a gain varying along the stroke."""
+    import numpy as np
+
+    from rackqc.effects.base import Effect, Parameter
+
+
+    class RollGain(Effect):
+        name = "roll_gain_along_stroke"
+        physics = "the roll follows the predicted roll with a gain varying along the stroke"
+        channels = ("rack_roll",)
+        parameters = (Parameter("g0", "1", 0.0, -1.0, 1.0, amplitude=True, doc="gain at mid stroke"),
+                      Parameter("g1", "1", 0.0, -1.0, 1.0, amplitude=True, doc="gain per half stroke"))
+
+        def contribution(self, ctx, params):
+            s = np.asarray(ctx.kinematics.rack_position_mm, float)
+            s = s / np.nanmax(np.abs(s))
+            return {"rack_roll": (params["g0"] + params["g1"] * s) * np.asarray(ctx.baseline["rack_roll"], float)}
+''')
+
+
+@pytest.fixture(scope="module")
+def gain_store(tmp_path_factory, seed_for):
+    out = tmp_path_factory.mktemp("gain_plant")
+    seed = seed_for("baseline_zero")
+    truth = generate_plant(out, N_SETS, seed, hidden=("roll_gain_along_stroke",))
+    data = ingest_copy(out / "inbox", out / "data", f"sqlite:///{out / 'rackqc.sqlite'}")
+    plugin = out / "roll_gain.py"
+    plugin.write_text(PLUGIN, encoding="utf-8")
+    store = Store(Settings.load(data_dir=data, db=f"sqlite:///{out / 'rackqc.sqlite'}"))
+    yield store, truth, plugin, seed
+    store.engine.dispose()
+
+
+def test_the_baseline_effects_see_is_the_models_own_prediction(gain_store):
+    store, truth, _, seed = gain_store
+    serial = sorted(truth["gear_sets"])[0]
+    view = load_gear_set(store, serial)
+    run = view.runs["rack_drive"]
+    own = AnalyticalModel(view.product).predict(view.rack, run.kinematics).channels()
+    baseline = model_baseline(view)
+    for channel in ("yoke_position", "rack_roll"):
+        np.testing.assert_array_equal(baseline[channel], own[channel], err_msg=f"seed {seed}, {serial} {channel}")
+        # The pages' prediction is that one moved onto the file's zero: one constant, not zero.
+        shift = run.predictions["analytical"][channel] - own[channel]
+        assert np.nanstd(shift) < 1e-9 and abs(np.nanmean(shift)) > 1e-6, f"seed {seed}, {serial} {channel}"
+
+
+def test_a_gain_plugin_fits_the_gain_and_leaves_the_floor(gain_store):
+    """With the file's zero multiplied too, g1 × offset leaves a ramp of ~0.004° p-p on the roll."""
+    store, truth, plugin, seed = gain_store
+    for serial, gs in sorted(truth["gear_sets"].items()):
+        report = diagnose_serial(store, serial, plugins=[plugin]).report
+        label = f"seed {seed}, {serial}"
+        assert report["missing"] == ["roll_gain_along_stroke"], f"{label}: {json.dumps(report['missing'])}"
+        # The full report (the --json contract has no stderr): the gain within 4 of its standard errors.
+        view = load_gear_set(store, serial)
+        full = diagnose(run_data(view), view.product, view.rack, model_baseline(view), plugins=[plugin]).to_dict()
+        fit = next(c for c in full["candidates"] if c["effect"] == "roll_gain_along_stroke")
+        true = next(r for r in gs["runs"] if r["test"] == "rack_drive" and r["attempt"] == 1)
+        g1 = true["effects"]["roll_gain_along_stroke"]["g1"]
+        assert abs(fit["params"]["g1"] - g1) <= 4 * fit["stderr"]["g1"], f"{label}: {fit['params']} vs {g1}"
+        roll = full["channels"]["roll"]
+        # Graded against the generator's truth: the roll sensor noise σ the station really has.
+        sigma = true["noise"]["rack_roll"]
+        assert roll["rms_after"] <= 1.2 * roll["noise_floor"], f"{label}: roll after {roll}"
+        assert roll["sensor_noise"] == pytest.approx(sigma, rel=0.2), f"{label}: {roll} vs σ {sigma}"
