@@ -20,7 +20,9 @@ from rackqc.domain.product import Product
 from rackqc.effects.base import EffectContext
 from rackqc.physics.geometry import RackGeometry
 from rackqc.physics.prediction import Prediction
+from rackqc.domain.channels import channel
 from rackqc.pipeline.diagnose.candidates import EffectSpec, resolve_effects
+from rackqc.pipeline.diagnose.cmm import expected_space_sigma
 from rackqc.pipeline.diagnose.fit import model_residuals
 from rackqc.pipeline.diagnose.floor import Floor, refine_floor
 from rackqc.pipeline.diagnose.problem import Problem, build_problem
@@ -39,7 +41,10 @@ class ChannelReport:
     """One channel: residual RMS after the file offset, its noise floor, and whether it holds structure.
 
     rms_after: RMS left after the effects concluded missing. sensor_noise,
-    space_noise: the two parts of the floor (docs/diagnosis.md).
+    space_noise: the two parts of the floor (docs/diagnosis.md). space_noise_run: σ_s the run
+    shows; space_noise_cmm: σ_s the CMM's stated uncertainty explains (NaN for channels the CMM
+    report does not reach); space_noise is the run's unless it is significantly beyond the CMM's,
+    then the CMM's, and the excess is reported under ``unexplained`` (domain ``space_scatter``).
     """
 
     channel: str
@@ -51,6 +56,8 @@ class ChannelReport:
     sensor_noise: float
     space_noise: float
     n_samples: int
+    space_noise_run: float = float("nan")
+    space_noise_cmm: float = float("nan")
 
 
 @dataclass(frozen=True, eq=False)
@@ -98,7 +105,8 @@ class Diagnosis:
     def from_json(cls, data: str | Mapping) -> "Diagnosis":
         """The Diagnosis back from :meth:`to_json` text (or :meth:`to_dict` data)."""
         d = json.loads(data) if isinstance(data, str) else data
-        channels = tuple(ChannelReport(**(v | {"channel": SHORT_TO_CANONICAL[k]})) for k, v in d["channels"].items())
+        channels = tuple(ChannelReport(**({f: float("nan") if x is None else x for f, x in v.items()}
+                                          | {"channel": SHORT_TO_CANONICAL[k]})) for k, v in d["channels"].items())
         candidates = tuple(Candidate(
             name=c["effect"], channels=tuple(SHORT_TO_CANONICAL[x] for x in c["channels"]),
             criterion=c["criterion"], explained_fraction=c["explained_fraction"],
@@ -117,7 +125,8 @@ def diagnose(run_data: RunData, product: Product, rack: RackGeometry,
              baseline_prediction: Prediction | Mapping[str, np.ndarray],
              effects: Iterable[EffectSpec] | None = None, *, model: str = "analytical",
              threshold: float = DELTA_BIC_THRESHOLD,
-             plugins: Sequence[str | os.PathLike] | None = None) -> Diagnosis:
+             plugins: Sequence[str | os.PathLike] | None = None,
+             cmm_uncertainty: Mapping[str, float] | None = None) -> Diagnosis:
     """Diagnose one run against candidate effects (default: every registered effect).
 
     run_data: from :func:`~rackqc.pipeline.diagnose.rundata.from_bench_run`.
@@ -125,11 +134,15 @@ def diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     positions carry the CMM-scatter part of the noise model).
     baseline_prediction: the model's prediction on ``run_data.kinematics``.
     model: name of the baseline model, for the report.
+    cmm_uncertainty: U (k = 2) per characteristic kind of the CMM that measured ``rack``
+    (:meth:`rackqc.config.Settings.cmm_uncertainty`; default :data:`rackqc.config.CMM_UNCERTAINTY`).
     """
     problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins)
     selection = forward_select(problem, threshold=threshold)
     remaining = model_residuals(problem, selection.final)
-    floors = refine_floor(problem, selection.final, remaining, run_data.kinematics, product, threshold)
+    expected = expected_space_sigma(product, rack, cmm_uncertainty)
+    floors = refine_floor(problem, selection.final, remaining, run_data.kinematics, product, threshold,
+                          expected, _channels(baseline_prediction), rack.position_mm)
     channels = channel_reports(problem, remaining, floors)
     unexplained = unexplained_structure(problem, selection, remaining, floors, run_data.kinematics, product, rack)
     missing = tuple(c.name for c in selection.candidates if c.selected and c.plausible)
@@ -147,10 +160,13 @@ def prepare(run_data: RunData, product: Product, rack: RackGeometry,
             effects: Iterable[EffectSpec] | None = None,
             plugins: Sequence[str | os.PathLike] | None = None) -> Problem:
     """The run's diagnosis problem: residual channels, their noise models, candidate terms."""
-    predicted = baseline_prediction.channels() if isinstance(baseline_prediction, Prediction) \
-        else dict(baseline_prediction)
+    predicted = _channels(baseline_prediction)
     ctx = EffectContext(run_data.kinematics, product, rack, predicted)
     return build_problem(raw_residuals(run_data, predicted), ctx, resolve_effects(effects, product, plugins))
+
+
+def _channels(prediction: Prediction | Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return prediction.channels() if isinstance(prediction, Prediction) else dict(prediction)
 
 
 def channel_reports(problem: Problem, remaining: Mapping[str, np.ndarray],
@@ -161,7 +177,8 @@ def channel_reports(problem: Problem, remaining: Mapping[str, np.ndarray],
         noise = floors[name].noise
         value = rms(remove_offset(ch.y)[0])
         out.append(ChannelReport(name, UNITS[name], value, noise.floor, bool(value > STRUCTURE_MARGIN * noise.floor),
-                                 rms(remaining[name]), noise.sigma_white, noise.sigma_space, ch.n))
+                                 rms(remaining[name]), noise.sigma_white, noise.sigma_space, ch.n,
+                                 floors[name].sigma_space_run, floors[name].sigma_space_cmm))
     return tuple(out)
 
 
@@ -173,7 +190,10 @@ def unexplained_structure(problem: Problem, selection: Selection, remaining: Map
     out = []
     for name, ch in problem.channels.items():
         floor = floors[name]
-        if not (rms(remaining[name]) > STRUCTURE_MARGIN * floor.noise.floor or floor.structured_blocks):
+        if floor.excess:
+            out.append(excess_structure(name, floor, remaining[name]))
+        if not (rms(remaining[name]) > STRUCTURE_MARGIN * floor.noise.floor or floor.structured_blocks
+                or floor.excess):
             continue
         used = [n for n in selection.selected if name in problem.channels_of(n)]
         label = SHORT_NAMES[name] + (f" (left after {', '.join(used)})" if used else " (no candidate effect explains it)")
@@ -181,7 +201,29 @@ def unexplained_structure(problem: Problem, selection: Selection, remaining: Map
                                                               kin.pinion_angle_deg)))
         out += describe_structure(name, label, UNITS[name], remaining[name], sub, floor.noise,
                                   product, rack.position_mm)
-    return tuple(sorted(out, key=lambda s: -s.fraction_of_residual))
+    # The floor test's finding last: it says the spaces hold more than the CMM explains, the domains
+    # say what shape that has (a vibration inflates the per-space estimate too, but is periodic in time).
+    return tuple(sorted(out, key=lambda s: (s.domain == "space_scatter", -s.fraction_of_residual)))
+
+
+def excess_structure(name: str, floor: Floor, remaining: np.ndarray) -> Structure:
+    """The per-space scatter beyond the CMM's, in words (domain ``space_scatter``)."""
+    e, ch = floor.excess, channel(name)
+    unit = ch.symbol
+    text = (f"{ch.label}: the per-space residual is {e.ratio:.1f}× what the CMM's uncertainty explains "
+            f"(σ {e.sigma_run:.3g} {unit} a space against {e.sigma_cmm:.3g} {unit})")
+    if e.spaces:
+        text += "; spaces " + ", ".join(f"{k:02d}" for k in e.spaces[:6]) + " stand out"
+    links = [(abs(r), f"the predicted {ch.label} (r = {r:.2f})") for r in (e.with_baseline,) if np.isfinite(r)]
+    links += [(abs(r), f"the rack position (r = {r:.2f})") for r in (e.with_position,) if np.isfinite(r)]
+    strong = [words for size, words in sorted(links, reverse=True) if size >= 0.5]
+    text += f"; it correlates with {strong[0]}" if strong else "; it follows neither the prediction nor the position"
+    weight = float(np.mean(np.sum(floor.noise.basis ** 2, axis=1)))
+    share = (e.sigma_run ** 2 - e.sigma_cmm ** 2) * weight / max(rms(remaining) ** 2, 1e-300)
+    return Structure(name, "space_scatter", text, float(np.clip(share, 0.0, 1.0)),
+                     {"ratio": e.ratio, "sigma_space_run": e.sigma_run, "sigma_space_cmm": e.sigma_cmm,
+                      "statistic": e.statistic, "spaces": list(e.spaces),
+                      "correlation_with_baseline": e.with_baseline, "correlation_with_position": e.with_position})
 
 
 def _candidate_dict(c: Candidate) -> dict:

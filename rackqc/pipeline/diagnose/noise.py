@@ -112,15 +112,36 @@ def structure_blocks(rack_position_mm: np.ndarray, pinion_angle_deg: np.ndarray,
 
 
 def estimate_noise(residual: np.ndarray, basis: np.ndarray, structure: np.ndarray,
-                   sigma_white: float | None = None) -> NoiseModel:
+                   sigma_white: float | None = None, bound_by: np.ndarray | None = None) -> NoiseModel:
     """σ_w from second differences (unless given), then σ_s by REML given σ_w and the fixed
     effects ``structure`` (columns; include the offset). Rows: the same (finite) samples throughout.
+
+    σ_s is bounded so that the floor does not exceed the RMS of ``bound_by`` (default the residual;
+    after the diagnosis, the residual before any effect) after its offset (:func:`max_log_ratio`).
     """
     sigma_w = sensor_noise(residual) if sigma_white is None else sigma_white
     if basis.shape[1] == 0 or not sigma_w > 0:
         return NoiseModel(sigma_w, 0.0, basis)
-    _, ratio = profile(residual / sigma_w, basis, structure, restricted=True)
+    _, ratio = profile(residual / sigma_w, basis, structure, restricted=True,
+                       upper=max_log_ratio(residual if bound_by is None else bound_by, basis, sigma_w))
     return NoiseModel(sigma_w, sigma_w * math.sqrt(ratio), basis)
+
+
+#: The floor may exceed the residual's RMS by at most this factor: REML rightly puts σ_s above the
+#: plain scatter where fixed effects take some of the spaces' freedom, but not tenfold.
+FLOOR_BOUND = 2.0
+
+
+def max_log_ratio(residual: np.ndarray, basis: np.ndarray, sigma_white: float) -> float:
+    """log(σ_s²/σ_w²) at which the floor is :data:`FLOOR_BOUND` × the residual's RMS after its offset:
+    the largest σ_s the run can show. Without it REML runs off to σ_s → ∞ when fixed effects lie almost inside the
+    per-space span (a cubic is nearly piecewise linear; pinion hats at an in-phase mesh are sums of
+    space hats): a huge c·B and a huge fixed effect then cancel, leaving the fixed effect's tiny
+    within-space part to fit a within-space model error — floors of 100 µm on a 9 µm residual."""
+    r = residual - np.mean(residual)
+    weight = float(np.mean(np.sum(basis ** 2, axis=1)))
+    excess = max(FLOOR_BOUND ** 2 * float(np.mean(r * r)) - sigma_white ** 2, 1e-12 * sigma_white ** 2)
+    return float(np.clip(math.log(excess / (sigma_white ** 2 * weight)), *LOG_RATIO_RANGE))
 
 
 def deviance(residual: np.ndarray, basis: np.ndarray, structure: np.ndarray, sigma_white: float) -> float:
@@ -131,8 +152,34 @@ def deviance(residual: np.ndarray, basis: np.ndarray, structure: np.ndarray, sig
     return profile(residual / sigma_white, basis, structure, restricted=False)[0]
 
 
-def profile(y: np.ndarray, B: np.ndarray, X: np.ndarray, restricted: bool) -> tuple[float, float]:
-    """(min over λ of −2 log L, its λ) for y ~ N(Xβ, I + λBBᵀ), y in units of σ_w; REML if ``restricted``.
+def profile(y: np.ndarray, B: np.ndarray, X: np.ndarray, restricted: bool,
+            upper: float | None = None) -> tuple[float, float]:
+    """(min over λ of −2 log L, its λ) for y ~ N(Xβ, I + λBBᵀ), y in units of σ_w; REML if ``restricted``;
+    log λ searched up to ``upper`` (default the end of :data:`LOG_RATIO_RANGE`)."""
+    criterion, d = _criterion(y, B, X, restricted)
+    if not d.size or d.max() <= 0:
+        return criterion(-np.inf), 0.0
+    grid = np.linspace(*LOG_RATIO_RANGE, 10)
+    if upper is not None and upper < grid[-1]:
+        # The same grid as unbounded below the bound, so a bound that does not bind changes nothing.
+        grid = np.append(grid[grid < upper], max(upper, grid[0]))
+    values = [criterion(u) for u in grid]
+    best = int(np.argmin(values))
+    if best == 0:
+        return min(values[0], criterion(-np.inf)), 0.0     # no per-space scatter to speak of
+    lo, hi = grid[best - 1], grid[min(best + 1, len(grid) - 1)]
+    found = minimize_scalar(criterion, bounds=(lo, hi), method="bounded", options={"xatol": 1e-2})
+    return float(found.fun), math.exp(found.x)
+
+
+def criterion_at(y: np.ndarray, B: np.ndarray, X: np.ndarray, ratio: float, restricted: bool = True) -> float:
+    """−2 log L (REML if ``restricted``) of y (units of σ_w) at the fixed λ = σ_s²/σ_w² = ``ratio``."""
+    criterion, _ = _criterion(y, B, X, restricted)
+    return criterion(math.log(ratio) if ratio > 0 else -np.inf)
+
+
+def _criterion(y: np.ndarray, B: np.ndarray, X: np.ndarray, restricted: bool):
+    """−2 log L as a function of log λ for y ~ N(Xβ, I + λBBᵀ), and the eigenvalues of BᵀB.
 
     Woodbury with BᵀB = U diag(d) Uᵀ keeps every evaluation at the size of the
     spaces and the structure columns: (I + λBᵀB)⁻¹ = U diag(1/(1 + λd)) Uᵀ.
@@ -158,13 +205,4 @@ def profile(y: np.ndarray, B: np.ndarray, X: np.ndarray, restricted: bool) -> tu
             value += float(np.log(ev[keep]).sum() + 2 * np.log(scale[keep]).sum())
         return value
 
-    if not d.size or d.max() <= 0:
-        return minus_two_log_l(-np.inf), 0.0
-    grid = np.linspace(*LOG_RATIO_RANGE, 10)
-    values = [minus_two_log_l(u) for u in grid]
-    best = int(np.argmin(values))
-    if best == 0:
-        return min(values[0], minus_two_log_l(-np.inf)), 0.0     # no per-space scatter to speak of
-    lo, hi = grid[best - 1], grid[min(best + 1, len(grid) - 1)]
-    found = minimize_scalar(minus_two_log_l, bounds=(lo, hi), method="bounded", options={"xatol": 1e-2})
-    return float(found.fun), math.exp(found.x)
+    return minus_two_log_l, d
