@@ -87,7 +87,7 @@ def contract(report: dict) -> dict:
 
 
 def diagnose_view(view, model: str = "analytical", plugins: Sequence[str | os.PathLike] | None = None,
-                  stored_versions: Iterable[str] = ()) -> GearSetDiagnosis:
+                  stored_versions: Iterable[str] = (), settings=None) -> GearSetDiagnosis:
     """Diagnose a :class:`~rackqc.read.gearset.GearSetView`'s latest rack-drive run against ``model``.
 
     The baseline is the compute stage's stored prediction of the version named ``model`` when
@@ -102,8 +102,10 @@ def diagnose_view(view, model: str = "analytical", plugins: Sequence[str | os.Pa
     source = "stored" if model in stored_versions and model in run.baselines else "computed"
     # The model's own prediction, not the aligned one the pages plot: offsets are the fit's nuisance.
     baseline = model_baseline(view, model, TEST)
+    # The CMM's stated uncertainty (rackqc.toml [cmm_uncertainty], per machine) sets the rack-measurement floor.
+    uncertainty = settings.cmm_uncertainty(view.report.get("machine")) if settings is not None else None
     result = diagnose(run_data(view, TEST), view.product, view.rack, baseline, model=model,
-                      plugins=plugin_list(plugins))
+                      plugins=plugin_list(plugins), cmm_uncertainty=uncertainty)
     return GearSetDiagnosis(result.to_dict(), source)
 
 
@@ -130,7 +132,7 @@ def diagnose_serial(store, serial: str, model: str = "analytical",
     view = load_gear_set(store, serial)
     if TEST not in view.runs:
         raise NotInStore(f"Gear set '{serial}' has no {TEST} run to diagnose.")
-    return diagnose_view(view, model, plugins, stored_versions(store, view.runs[TEST].run_id))
+    return diagnose_view(view, model, plugins, stored_versions(store, view.runs[TEST].run_id), store.settings)
 
 
 def all_serials(store) -> list[str]:
@@ -193,7 +195,7 @@ def diagnose_batch(store, serials: list[str], model: str, plugins: list[str] | N
         try:
             if serial not in views:
                 raise LookupError("no CMM report, bench run or product file")
-            outcomes.append((serial, diagnose_view(views[serial], model, plugins).report, None))
+            outcomes.append((serial, diagnose_view(views[serial], model, plugins, settings=store.settings).report, None))
         except (LookupError, ValueError, np.linalg.LinAlgError) as exc:
             outcomes.append((serial, None, str(exc)))
     return outcomes
