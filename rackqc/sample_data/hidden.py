@@ -136,7 +136,10 @@ class RollGainAlongStroke(Effect):
 
 
 class YokeGainInTime(Effect):
-    """The yoke transducer's gain drifts during the run: Δyoke = g·(t/T)·yoke_predicted."""
+    """The yoke transducer's gain drifts during the run: Δyoke = g·(t/T)·(yoke_predicted − its mean).
+
+    Of the travel's variation: a gain on the model's mean as well would be a linear drift in time,
+    which is thermal_drift's to claim, and rightly."""
 
     name = "yoke_gain_in_time"
     physics = "the yoke reading's gain rises in time over the run"
@@ -146,7 +149,8 @@ class YokeGainInTime(Effect):
     def contribution(self, ctx, params):
         t = np.asarray(ctx.kinematics.time_s, float)
         span = max(float(t[-1] - t[0]), 1e-9)
-        return {"yoke_position": params["g"] * (t - t[0]) / span * np.asarray(ctx.baseline["yoke_position"], float)}
+        yoke = np.asarray(ctx.baseline["yoke_position"], float)
+        return {"yoke_position": params["g"] * (t - t[0]) / span * (yoke - np.nanmean(yoke))}
 
 
 class WithinToothRipple(Effect):

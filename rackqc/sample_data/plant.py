@@ -42,10 +42,12 @@ truth.json
     per space, and its ``reports``: file, machine, time, gross error, invalid
     key) and ``gear_sets`` (per serial: rack and pinion serials, ``files`` (all
     its files, relative to the inbox), ``effects`` (true parameters in the
-    assembly frame) and ``runs``: file, test, attempt, station, operator,
+    assembly frame), ``model_errors`` (the bench model's, see ``model_errors=``) and
+    ``runs``: file, test, attempt, station, operator,
     start time, the CMM file the model should use, the file's ``offsets``
-    (``rack_roll`` deg, ``yoke_position`` µm, ``pinion_angle`` deg), ``noise`` σ
-    and ``effects``: the true parameters in *that file's* pinion-angle frame).
+    (``rack_roll`` deg, ``yoke_position`` µm, ``pinion_angle`` deg), ``noise`` σ,
+    ``coloured_noise`` (φ, σ of AR(1) noise per channel) and ``effects``: the true
+    parameters in *that file's* pinion-angle frame).
 """
 
 from __future__ import annotations

@@ -23,6 +23,8 @@ from rackqc.physics.prediction import Prediction
 from rackqc.domain.channels import channel
 from rackqc.pipeline.diagnose.candidates import EffectSpec, resolve_effects
 from rackqc.pipeline.diagnose.cmm import expected_space_sigma
+from rackqc.pipeline.diagnose.consistency import BLOCK_PITCHES, drop_unpredictive, position_folds
+from rackqc.pipeline.diagnose.model_form import describe, is_model_form, model_form_terms
 from rackqc.pipeline.diagnose.fit import model_residuals
 from rackqc.pipeline.diagnose.floor import Floor, refine_floor
 from rackqc.pipeline.diagnose.problem import Problem, build_problem
@@ -137,32 +139,40 @@ def diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     cmm_uncertainty: U (k = 2) per characteristic kind of the CMM that measured ``rack``
     (:meth:`rackqc.config.Settings.cmm_uncertainty`; default :data:`rackqc.config.CMM_UNCERTAINTY`).
     """
-    problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins)
-    selection = forward_select(problem, threshold=threshold)
+    problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True)
+    selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
+    folds = position_folds(run_data.kinematics.rack_position_mm, BLOCK_PITCHES * product.transverse_pitch_mm)
+    selection = drop_unpredictive(problem, selection, folds, lambda name: not is_model_form(name))
     remaining = model_residuals(problem, selection.final)
     expected = expected_space_sigma(product, rack, cmm_uncertainty)
     floors = refine_floor(problem, selection.final, remaining, run_data.kinematics, product, threshold,
                           expected, _channels(baseline_prediction), rack.position_mm)
     channels = channel_reports(problem, remaining, floors)
     unexplained = unexplained_structure(problem, selection, remaining, floors, run_data.kinematics, product, rack)
-    missing = tuple(c.name for c in selection.candidates if c.selected and c.plausible)
+    missing = tuple(c.name for c in selection.candidates if c.selected and c.plausible and not is_model_form(c.name))
+    unexplained = tuple(sorted(model_form_findings(problem, selection) + unexplained, key=_report_order))
     kin = run_data.kinematics
     phase = mesh_phase(kin.pinion_angle_deg, kin.rack_position_mm, rack.position_mm, product.pinion.teeth)
     note = "" if problem.channels else (
         "nothing to compare: the baseline has no value on this run"
         + (f" (the rack geometry misses spaces {rack.missing_spaces()})" if rack.missing_spaces() else ""))
-    return Diagnosis(run_data.gear_set, model, run_data.test, channels, selection.candidates, missing,
+    candidates = tuple(c for c in selection.candidates if not is_model_form(c.name))
+    return Diagnosis(run_data.gear_set, model, run_data.test, channels, candidates, missing,
                      unexplained, dict(run_data.meta), threshold, phase, note)
 
 
 def prepare(run_data: RunData, product: Product, rack: RackGeometry,
             baseline_prediction: Prediction | Mapping[str, np.ndarray],
             effects: Iterable[EffectSpec] | None = None,
-            plugins: Sequence[str | os.PathLike] | None = None) -> Problem:
-    """The run's diagnosis problem: residual channels, their noise models, candidate terms."""
+            plugins: Sequence[str | os.PathLike] | None = None, model_form: bool = False) -> Problem:
+    """The run's diagnosis problem: residual channels, their noise models, candidate terms
+    (with ``model_form``, also the generic terms of :mod:`~rackqc.pipeline.diagnose.model_form`)."""
     predicted = _channels(baseline_prediction)
     ctx = EffectContext(run_data.kinematics, product, rack, predicted)
-    return build_problem(raw_residuals(run_data, predicted), ctx, resolve_effects(effects, product, plugins))
+    candidates = resolve_effects(effects, product, plugins)
+    if model_form:
+        candidates += model_form_terms(predicted)
+    return build_problem(raw_residuals(run_data, predicted), ctx, candidates)
 
 
 def _channels(prediction: Prediction | Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
@@ -196,14 +206,43 @@ def unexplained_structure(problem: Problem, selection: Selection, remaining: Map
                 or floor.excess):
             continue
         used = [n for n in selection.selected if name in problem.channels_of(n)]
-        label = SHORT_NAMES[name] + (f" (left after {', '.join(used)})" if used else " (no candidate effect explains it)")
+        effects = [n for n in used if not is_model_form(n)]
+        forms = [problem.terms[n].effect.kind.replace("_", " ") for n in used if is_model_form(n)]
+        label = SHORT_NAMES[name] + (f" (left after {', '.join(effects)}" if effects
+                                     else " (no candidate effect explains it") \
+            + (f"; after the model form's {', '.join(forms)})" if forms else ")")
         sub = Kinematics(*(np.asarray(a)[ch.rows] for a in (kin.time_s, kin.rack_position_mm, kin.direction,
                                                               kin.pinion_angle_deg)))
         out += describe_structure(name, label, UNITS[name], remaining[name], sub, floor.noise,
                                   product, rack.position_mm)
-    # The floor test's finding last: it says the spaces hold more than the CMM explains, the domains
-    # say what shape that has (a vibration inflates the per-space estimate too, but is periodic in time).
-    return tuple(sorted(out, key=lambda s: (s.domain == "space_scatter", -s.fraction_of_residual)))
+    return tuple(sorted(out, key=_report_order))
+
+
+def _report_order(s: Structure) -> tuple:
+    """Largest share first; the floor test's finding last: it says the spaces hold more than the CMM
+    explains, the domains say what shape that has (a vibration inflates the per-space estimate too)."""
+    return s.domain == "space_scatter", -s.fraction_of_residual
+
+
+#: A model-form term yields to a physical effect unless its ΔBIC is better by this much: a plug-in
+#: that writes the same shape down as physics (a gain with its own constant part) is the answer.
+MODEL_FORM_HANDICAP = 10.0
+
+
+def model_form_handicap(name: str) -> float:
+    return MODEL_FORM_HANDICAP if is_model_form(name) else 0.0
+
+
+def model_form_findings(problem: Problem, selection: Selection) -> tuple[Structure, ...]:
+    """The selected model-form terms, in words, under ``unexplained`` (domain ``model_form``)."""
+    out = []
+    for c in selection.candidates:
+        if c.selected and c.plausible and is_model_form(c.name):
+            term = problem.terms[c.name].effect
+            out.append(Structure(term.channel, "model_form", describe(term, c.params, c.explained_fraction),
+                                 c.explained_fraction, {"term": term.kind, "params": dict(c.params),
+                                                        "stderr": dict(c.stderr), "criterion": c.criterion}))
+    return tuple(out)
 
 
 def excess_structure(name: str, floor: Floor, remaining: np.ndarray) -> Structure:

@@ -5,6 +5,13 @@ file's own pinion-angle frame; across files only their sizes compare, which is
 why every effect also gets ``size``: the RMS of its amplitude parameters when
 they share one unit (the eccentricity of a runout, the RMS of a per-tooth
 pattern).
+
+The population also knows what physics allows (issue 13, part 4): pinion errors are independent
+from pinion to pinion, and each pinion is in one gear set. A pinion-locked effect concluded in
+most gear sets of a group (share ≥ :data:`MOST`, at least :data:`MIN_SETS`) whose size hardly
+varies (coefficient of variation below :data:`STEADY_CV`: independent pinions' runouts and
+patterns spread far more) is what a baseline model error looks like, the same shortfall of the
+model showing up on every gear set; the group's ``warnings`` say so.
 """
 
 from __future__ import annotations
@@ -16,11 +23,20 @@ from typing import Any, Callable, Iterable, Mapping
 import numpy as np
 import pandas as pd
 
+from rackqc.effects.builtin import BUILTIN_EFFECTS
+from rackqc.effects.pinion_locked import PinionLockedEffect
 from rackqc.pipeline.diagnose.diagnosis import Diagnosis
 
 Report = Diagnosis | Mapping | str
 Grouping = str | Callable[[dict], Any] | Mapping[str, Any] | None
 QUANTILES = (0.05, 0.25, 0.5, 0.75, 0.95)
+#: A pinion-locked effect concluded in at least this share of a group's gear sets ...
+MOST = 0.6
+#: ... of at least this many ...
+MIN_SETS = 5
+#: ... with a size whose coefficient of variation is below this is flagged as a probable model error.
+STEADY_CV = 0.25
+PINION_LOCKED = frozenset(n for n, e in BUILTIN_EFFECTS.items() if issubclass(e, PinionLockedEffect))
 
 
 @dataclass(frozen=True, eq=False)
@@ -104,7 +120,25 @@ def _summarise(group, ds: list[dict], params: pd.DataFrame) -> dict:
         out.append({"effect": name, "missing_count": count, "missing_share": count / n,
                     "params": {p: _distribution(v["value"].to_numpy(float)) for p, v in table.groupby("param")}})
     return {"group": group, "n_sets": n, "none_missing": sum(1 for d in ds if not d["missing"]),
-            "effects": out, "unexplained": dict(sorted(structured.items(), key=lambda kv: -kv[1]))}
+            "effects": out, "unexplained": dict(sorted(structured.items(), key=lambda kv: -kv[1])),
+            "warnings": physics_warnings(out, n)}
+
+
+def physics_warnings(effects: list[dict], n_sets: int) -> list[dict]:
+    """Pinion-locked effects concluded as a model error would be (module docstring), in words."""
+    out = []
+    for e in effects:
+        size = e["params"].get("size")
+        if e["effect"] not in PINION_LOCKED or size is None or n_sets < MIN_SETS or e["missing_share"] < MOST:
+            continue
+        cv = size["std"] / abs(size["mean"]) if size["mean"] else float("inf")
+        if cv < STEADY_CV:
+            out.append({"effect": e["effect"], "kind": "probable_model_error", "missing_share": e["missing_share"],
+                        "size_cv": cv, "description": (
+                            f"{e['effect']} is concluded in {100 * e['missing_share']:.0f} % of {n_sets} gear sets "
+                            f"with nearly the same size (spread {100 * cv:.0f} % of its mean): pinions are independent, "
+                            "their errors are not; probably the baseline model, not the pinions")})
+    return out
 
 
 def _distribution(values: np.ndarray) -> dict:

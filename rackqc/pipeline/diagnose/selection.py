@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from typing import Callable
 
 import numpy as np
 from scipy.stats import chi2 as chi_square
@@ -89,8 +90,12 @@ class Selection:
 
 
 def forward_select(problem: Problem, names: list[str] | None = None,
-                   threshold: float = DELTA_BIC_THRESHOLD) -> Selection:
-    """Forward selection of the candidate terms ``names`` (default: all terms of the problem)."""
+                   threshold: float = DELTA_BIC_THRESHOLD, handicap: Callable[[str], float] | None = None) -> Selection:
+    """Forward selection of the candidate terms ``names`` (default: all terms of the problem).
+
+    handicap: name -> a number added to a passing candidate's ΔBIC when the best is chosen (not to
+    whether it passes): the model-form terms yield to a physical effect that explains as much.
+    """
     remaining = list(problem.terms if names is None else names)
     base = current = fit_model(problem, [])
     selected: list[str] = []
@@ -110,7 +115,7 @@ def forward_select(problem: Problem, names: list[str] | None = None,
         passing = [seen[n] for n in remaining if seen[n].plausible and seen[n].criterion <= threshold]
         if not passing:
             break
-        best = min(passing, key=lambda c: c.criterion)
+        best = min(passing, key=lambda c: c.criterion + (handicap(c.name) if handicap else 0.0))
         names_now = selected + [best.name]
         # The screening fit is exact unless a selected term entered by its tangent.
         exact = trials[best.name] if all(f.tangent_of is None for f in fixed) else \

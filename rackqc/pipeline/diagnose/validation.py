@@ -32,20 +32,8 @@ from rackqc.physics.geometry import RackGeometry
 from rackqc.physics.prediction import Prediction
 from rackqc.pipeline.diagnose.candidates import EffectSpec
 from rackqc.pipeline.diagnose.diagnosis import prepare
-from rackqc.pipeline.diagnose.fit import fit_model
+from rackqc.pipeline.diagnose.consistency import BLOCK_PITCHES, held_out_rms, position_folds
 from rackqc.pipeline.diagnose.rundata import SHORT_NAMES, RunData
-
-N_FOLDS = 2
-#: Width of a block, in rack pitches.
-BLOCK_PITCHES = 1.0
-
-
-def position_folds(rack_position_mm: np.ndarray, block_mm: float, n_folds: int = N_FOLDS) -> np.ndarray:
-    """Fold number of every sample: interleaved blocks of ``block_mm`` along the rack."""
-    s = np.asarray(rack_position_mm, dtype=float)
-    block = np.floor((s - np.nanmin(s)) / block_mm).astype(int)
-    return block % n_folds
-
 
 def out_of_sample_error(run_data: RunData, product: Product, rack: RackGeometry,
                         baseline: Prediction | Mapping[str, np.ndarray], effects: Iterable[EffectSpec],
@@ -56,18 +44,5 @@ def out_of_sample_error(run_data: RunData, product: Product, rack: RackGeometry,
     list gives the baseline's own out-of-sample error (offsets only).
     """
     problem = prepare(run_data, product, rack, baseline, list(effects), plugins)
-    names = list(problem.terms)
     folds = position_folds(run_data.kinematics.rack_position_mm, BLOCK_PITCHES * product.transverse_pitch_mm)
-    squares = {c: 0.0 for c in problem.channels}
-    for k in range(N_FOLDS):
-        fit = fit_model(problem.restrict(folds != k), names)
-        values = fit.values
-        for c, ch in problem.channels.items():
-            test = folds[ch.rows] == k
-            predicted = np.full(ch.n, fit.offsets[c])
-            for t in names:
-                if c in problem.channels_of(t):
-                    predicted += problem.terms[t].contribution(values[t])[c][ch.rows]
-            error = (ch.y - predicted)[test]
-            squares[c] += float(error @ error)
-    return {SHORT_NAMES[c]: float(np.sqrt(squares[c] / ch.n)) for c, ch in problem.channels.items()}
+    return {SHORT_NAMES[c]: v for c, v in held_out_rms(problem, list(problem.terms), folds).items()}

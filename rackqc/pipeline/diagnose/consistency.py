@@ -1,0 +1,108 @@
+"""Attribution has to survive its own consistency checks (issue 13, part 3).
+
+An effect the selection concluded must also predict data it was not fitted to: with the other
+selected terms kept, adding it must lower the out-of-sample error of its channels (pooled, each in
+units of its noise floor²; folds as :func:`position_folds`). One that does not is not plausible —
+the likelihood wanted it, but what it follows does not repeat along the rack: typically the CMM's
+per-space error or a model-form residual that a per-tooth pattern happens to match. Its
+``problems`` say so with the numbers, it is dropped from the selection and the rest refitted.
+
+Out-of-sample error: effect parameters *and* the channel offsets are fitted on one half of the run
+and the error is measured on the other; the halves are interleaved blocks of rack position, one
+rack pitch wide, each holding both strokes (docs/diagnosis.md, "Out-of-sample error").
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+from typing import Callable, Sequence
+
+import numpy as np
+
+from rackqc.pipeline.diagnose.fit import fit_model
+from rackqc.pipeline.diagnose.problem import Problem, Term
+from rackqc.pipeline.diagnose.selection import Selection
+
+N_FOLDS = 2
+#: Width of a block, in rack pitches.
+BLOCK_PITCHES = 1.0
+
+
+def position_folds(rack_position_mm: np.ndarray, block_mm: float, n_folds: int = N_FOLDS) -> np.ndarray:
+    """Fold number of every sample: interleaved blocks of ``block_mm`` along the rack."""
+    s = np.asarray(rack_position_mm, dtype=float)
+    block = np.floor((s - np.nanmin(s)) / block_mm).astype(int)
+    return block % n_folds
+
+
+def held_out_rms(problem: Problem, terms: Sequence[Term | str], folds: np.ndarray,
+                 parts: Sequence[Problem] | None = None) -> dict[str, float]:
+    """Per channel (canonical names, channel units): RMS on held-out folds of ``terms`` (Term objects
+    or names) and the offsets, fitted on the other folds; each fold scored once. ``parts``: the
+    problem restricted to each training half, when the caller fits several models on the same folds."""
+    terms = [problem.terms[t] if isinstance(t, str) else t for t in terms]
+    parts = parts or training_parts(problem, folds)
+    squares = {c: 0.0 for c in problem.channels}
+    for k in range(N_FOLDS):
+        fit = fit_model(parts[k], terms)
+        for c, ch in problem.channels.items():
+            test = folds[ch.rows] == k
+            predicted = np.full(ch.n, fit.offsets[c])
+            for t in terms:
+                if c in problem.touched(t):
+                    predicted += t.contribution(fit.values[t.name])[c][ch.rows]
+            error = (ch.y - predicted)[test]
+            squares[c] += float(error @ error)
+    return {c: float(np.sqrt(squares[c] / ch.n)) for c, ch in problem.channels.items()}
+
+
+def training_parts(problem: Problem, folds: np.ndarray) -> list[Problem]:
+    """The problem on each fold's training half (fold k is held out of part k)."""
+    return [problem.restrict(folds != k) for k in range(N_FOLDS)]
+
+
+def out_of_sample_gain(problem: Problem, with_: dict[str, float], without: dict[str, float],
+                       channels: Sequence[str]) -> float:
+    """Σ over ``channels`` of (RMS without² − RMS with²)/floor²: > 0 when the effect predicts held-out data."""
+    return float(sum((without[c] ** 2 - with_[c] ** 2) / problem.channels[c].noise.floor ** 2 for c in channels))
+
+
+def drop_unpredictive(problem: Problem, selection: Selection, folds: np.ndarray,
+                      checked: Callable[[str], bool]) -> Selection:
+    """The selection without the selected terms (those ``checked`` says to test) that do not lower the
+    out-of-sample error; each dropped one keeps its candidate entry, not selected, with the reason."""
+    kept = list(selection.selected)
+    notes: dict[str, str] = {}
+    # Nonlinear terms by their tangent at the whole run's fit: a check, not a new fit (runout's tangent
+    # spans it), and a tenth of the cost; the folds' problems are built once for every model compared.
+    tangent = {n: problem.terms[n].linearized(selection.final.values[n]) for n in kept}
+    parts = training_parts(problem, folds)
+    while True:
+        names = [n for n in kept if checked(n)]
+        if not names:
+            break
+        full = held_out_rms(problem, [tangent[m] for m in kept], folds, parts)
+        gains = {}
+        for n in names:
+            without = held_out_rms(problem, [tangent[m] for m in kept if m != n], folds, parts)
+            gains[n] = (out_of_sample_gain(problem, full, without, problem.channels_of(n)), without)
+        worst = min(gains, key=lambda n: gains[n][0])
+        if gains[worst][0] > 0:
+            break
+        words = ", ".join(f"{c}: {gains[worst][1][c]:.4g} without, {full[c]:.4g} with"
+                          for c in problem.channels_of(worst))
+        notes[worst] = f"does not lower the out-of-sample error ({words})"
+        kept.remove(worst)
+    if not notes:
+        return selection
+    final = fit_model(problem, kept)
+    candidates = []
+    for c in selection.candidates:
+        if c.name in notes:
+            c = replace(c, selected=False, plausible=False, problems=c.problems + (notes[c.name],))
+        elif c.selected:
+            fit = final.fits[c.name]
+            c = replace(c, params=fit.params, stderr=fit.stderr)
+        candidates.append(c)
+    order = [c for c in candidates if c.selected] + [c for c in candidates if not c.selected]
+    return Selection(tuple(kept), selection.base, final, tuple(order))

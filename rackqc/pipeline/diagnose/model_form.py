@@ -1,0 +1,131 @@
+"""Model-form terms: generic ways the baseline itself may be wrong, built from the baseline alone.
+
+A catalogue effect is physics the model leaves out; these are the ways the model's own shape may
+be off, and they compete with the effects by the same criterion (ΔBIC in :mod:`selection`). When
+one of them is selected, its share of the residual is reported under ``unexplained`` with
+``domain: "model_form"`` and no physical effect is concluded for it. With b the baseline of one
+channel, b̄ its mean over the run, s the rack position (s_half the half stroke), t the time over
+the run (T its length), b' = db/ds along each stroke and u the position's fraction (0-1) of its
+tooth-space interval of length Δ:
+
+============================  ==========================================  ======================
+term                          contribution                                 says
+============================  ==========================================  ======================
+``gain``                      g · b                                        a gain on the prediction
+``gain_along_stroke``         g · (s/s_half) · (b − b̄)                     a gain varying along the stroke
+``gain_in_time``              g · (2t/T − 1) · (b − b̄)                     a gain varying in time
+``position_shift``            δ · b'                                       the CMM's and the bench's
+                                                                           position frames differ by δ mm
+``engagement_shape``          (a·u(1−u)(2u−1) + c·u(1−u)) · b' · Δ         neighbouring spaces share the
+                                                                           load in another shape than
+                                                                           the seed's linear blend (§5.1)
+============================  ==========================================  ======================
+
+(b − b̄: the file's zero is a nuisance offset, and a gain times a constant would be a drift or a
+shape of its own.) The smoothstep blend 3u² − 2u³ of neighbouring values differs from the linear
+one by u(1−u)(2u−1)·Δv, Δv = b'·Δ: ``engagement_shape`` with a = 1. The difference of the
+analytical and the multibody prediction is not a term here: it costs a multibody run (~1 s),
+three times the diagnosis' budget.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import numpy as np
+
+from rackqc.domain.channels import channel as channel_of
+from rackqc.effects.base import Effect, EffectContext, Parameter
+
+#: Channels model-form terms are built for: those the CMM report reaches through the model.
+CHANNELS = ("yoke_position", "rack_roll")
+PREFIX = "model_form:"
+
+_PARAMETERS = {
+    "gain": (Parameter("g", "1", 0.0, -1.0, 1.0, amplitude=True, doc="gain − 1 on the prediction"),),
+    "gain_along_stroke": (Parameter("g", "1", 0.0, -2.0, 2.0, amplitude=True, doc="gain change per half stroke"),),
+    "gain_in_time": (Parameter("g", "1", 0.0, -2.0, 2.0, amplitude=True, doc="gain change per half run"),),
+    "position_shift": (Parameter("delta", "mm", 0.0, -5.0, 5.0, amplitude=True, doc="bench − CMM position"),),
+    "engagement_shape": (Parameter("a", "1", 0.0, -5.0, 5.0, amplitude=True, doc="antisymmetric blend change"),
+                         Parameter("c", "1", 0.0, -5.0, 5.0, amplitude=True, doc="symmetric blend change")),
+}
+KINDS = tuple(_PARAMETERS)
+
+
+class ModelForm(Effect):
+    """One model-form term on one channel (module docstring)."""
+
+    def __init__(self, kind: str, channel: str):
+        self.kind, self.channel = kind, channel
+        self.name = f"{PREFIX}{kind}:{channel_of(channel).short}"
+        self.physics = f"model form: {kind.replace('_', ' ')} of the {channel_of(channel).label} prediction"
+        self.channels = (channel,)
+        self.parameters = _PARAMETERS[kind]
+
+    def contribution(self, ctx: EffectContext, params: Mapping[str, float]) -> dict[str, np.ndarray]:
+        b = np.asarray(ctx.baseline[self.channel], float)
+        return {self.channel: _regressors(self.kind, ctx, b) @ np.array([params[p.name] for p in self.parameters])}
+
+
+def _regressors(kind: str, ctx: EffectContext, b: np.ndarray) -> np.ndarray:
+    """The term's columns (n_samples, n_parameters) for the baseline ``b``."""
+    kin = ctx.kinematics
+    s = np.asarray(kin.rack_position_mm, float)
+    centred = b - np.nanmean(b)
+    if kind == "gain":
+        return b[:, None]
+    if kind == "gain_along_stroke":
+        return (s / max(np.nanmax(np.abs(s)), 1e-9) * centred)[:, None]
+    if kind == "gain_in_time":
+        t = np.asarray(kin.time_s, float)
+        span = max(float(t[-1] - t[0]), 1e-9)
+        return ((2 * (t - t[0]) / span - 1.0) * centred)[:, None]
+    slope = slope_along_stroke(b, s, np.asarray(kin.direction))
+    if kind == "position_shift":
+        return slope[:, None]
+    pos = np.asarray(ctx.rack.position_mm, float)
+    j = np.clip(np.searchsorted(pos, s, side="right") - 1, 0, len(pos) - 2)
+    width = pos[j + 1] - pos[j]
+    u = np.clip((s - pos[j]) / width, 0.0, 1.0)
+    dv = slope * width
+    return np.column_stack([u * (1 - u) * (2 * u - 1) * dv, u * (1 - u) * dv])
+
+
+def slope_along_stroke(values: np.ndarray, s: np.ndarray, direction: np.ndarray) -> np.ndarray:
+    """d(values)/ds within each stroke (central differences; one-sided at a stroke's ends), 0 where NaN."""
+    out = np.zeros(len(values))
+    edges = np.flatnonzero(np.diff(direction) != 0) + 1
+    for part in np.split(np.arange(len(values)), edges):
+        if len(part) >= 2 and np.ptp(s[part]) > 0:
+            with np.errstate(invalid="ignore", divide="ignore"):
+                out[part] = np.gradient(values[part], s[part])
+    return np.where(np.isfinite(out), out, 0.0)
+
+
+def model_form_terms(channels) -> list[ModelForm]:
+    """Every model-form term for the channels of ``channels`` it is built for."""
+    return [ModelForm(kind, ch) for ch in CHANNELS if ch in channels for kind in KINDS]
+
+
+def is_model_form(name: str) -> bool:
+    return name.startswith(PREFIX)
+
+
+def describe(term: ModelForm, params: Mapping[str, float], explained: float) -> str:
+    """The finding in words, e.g. 'the roll follows the prediction with a gain rising 0.5 per stroke half-length'."""
+    label = channel_of(term.channel).label
+    k = term.kind
+    if k == "gain":
+        what = f"the {label} follows the prediction with a gain of {1 + params['g']:.3g}"
+    elif k == "gain_along_stroke":
+        what = (f"the {label} follows the prediction with a gain {'rising' if params['g'] > 0 else 'falling'} "
+                f"{abs(params['g']):.2g} per stroke half-length")
+    elif k == "gain_in_time":
+        what = (f"the {label} follows the prediction with a gain {'rising' if params['g'] > 0 else 'falling'} "
+                f"{abs(params['g']):.2g} per half run in time")
+    elif k == "position_shift":
+        what = f"the bench's rack position is {params['delta']:+.3g} mm off the CMM report's space positions"
+    else:
+        what = (f"neighbouring tooth spaces share the {label} in another shape than the model's linear blend "
+                f"(antisymmetric {params['a']:.2g}, symmetric {params['c']:.2g}; smoothstep is 1, 0)")
+    return f"{what}: the baseline's own form is off, not a physical effect ({100 * explained:.0f} % of the structure)"

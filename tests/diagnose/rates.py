@@ -1,0 +1,88 @@
+"""The rates of issue 13's harder proof, graded against the generator's truth: docs/diagnosis.md's table.
+
+    python tests/diagnose/rates.py [--sets 12] [--seed 1]
+
+Every scenario is a fresh plant (seed from --seed and the scenario), its rack-drive runs read back
+with the real readers and diagnosed against the analytical model on the CMM report each run uses.
+Columns: gear sets; a catalogue effect concluded where none is hidden (or a wrong one); the
+scenario's own finding (model form on either channel; the outside effect under ``unexplained`` on
+its channel; the hidden built-in named exactly with every amplitude within 10 %); and the yoke and
+roll floors within ±20 % of the truth's (station σ and the CMM's U/2 propagated).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import zlib
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).parent))
+from conftest import _amplitude_errors, read_cases  # noqa: E402
+
+from rackqc.pipeline.diagnose import diagnose  # noqa: E402
+from rackqc.sample_data.hidden import OUTSIDE_CHANNEL  # noqa: E402
+from rackqc.sample_data.plant import generate_plant  # noqa: E402
+
+SCENARIOS = (
+    [("clean", {})]
+    + [(f"model error: {e}", {"model_errors": (e,)}) for e in ("engagement_shape", "gain", "position_shift")]
+    + [(f"AR(1) yoke noise φ {phi}, σ {s} µm", {"coloured_noise": {"yoke_position": (phi, s)}})
+       for phi, s in ((0.9, 0.2), (0.99, 0.2), (0.999, 0.4))]
+    + [(f"outside: {e}", {"hidden": (e,)}) for e in OUTSIDE_CHANNEL]
+    + [(f"catalogue: {e}", {"hidden": (e,)}) for e in ("pinion_runout", "pinion_pitch", "pinion_helix",
+                                                        "rack_bow", "thermal_drift", "yoke_friction")]
+)
+
+
+def grade(name: str, plant: dict, case, d) -> dict:
+    hidden = plant.get("hidden", ())
+    catalogue = [h for h in hidden if h not in OUTSIDE_CHANNEL]
+    out = {"false": set(d.missing) - set(catalogue) != set() or (not catalogue and bool(d.missing))}
+    if "model_errors" in plant:
+        out["found"] = any(u.domain == "model_form" for u in d.unexplained)
+    elif hidden and not catalogue:
+        out["found"] = any(u.channel == OUTSIDE_CHANNEL[hidden[0]] for u in d.unexplained)
+    elif catalogue:
+        exact = list(d.missing) == catalogue
+        cand = next((c for c in d.candidates if c.name == catalogue[0] and c.selected), None)
+        true = case.truth["effects"].get(catalogue[0], {})
+        out["found"] = exact and cand is not None and all(err <= allowed for _, err, allowed in
+                                                          _amplitude_errors(cand, true, 0.10))
+    floors = []
+    for c in d.channels:
+        if c.channel in ("yoke_position", "rack_roll"):
+            true = np.sqrt(case.truth["noise"][c.channel] ** 2 + c.space_noise_cmm ** 2 * (2 / 3))
+            floors.append(abs(c.noise_floor / true - 1) <= 0.2)
+    out["floor"] = all(floors)
+    return out
+
+
+def main(argv=None) -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--sets", type=int, default=12)
+    ap.add_argument("--seed", type=int, default=1)
+    ap.add_argument("--only", default="", help="scenarios whose name contains this")
+    args = ap.parse_args(argv)
+    print(f"| scenario | gear sets | catalogue effect wrongly concluded | its finding | floors within ±20 % |")
+    print("| --- | --- | --- | --- | --- |")
+    for name, plant in SCENARIOS:
+        if args.only not in name:
+            continue
+        seed = zlib.crc32(f"{args.seed}:{name}".encode())
+        with tempfile.TemporaryDirectory() as tmp:
+            generate_plant(tmp, args.sets, seed, **plant)
+            grades = [grade(name, plant, c, diagnose(c.run, c.product, c.rack, c.prediction()))
+                      for c in read_cases(Path(tmp), seed)]
+        n = len(grades)
+        found = [g["found"] for g in grades if "found" in g]
+        print(f"| {name} | {n} | {sum(g['false'] for g in grades)} | "
+              f"{f'{sum(found)} of {len(found)}' if found else '–'} | {sum(g['floor'] for g in grades)} of {n} |",
+              flush=True)
+
+
+if __name__ == "__main__":
+    main()

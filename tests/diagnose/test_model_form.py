@@ -1,0 +1,67 @@
+"""Issue 13, part 2: model-form checks compete with the physical effects.
+
+The bench is made with assumptions the diagnosis does not have (rackqc.sample_data.hidden:
+MODEL_ERRORS, OUTSIDE_EFFECTS); graded against the generator's truth. Small sets per test; the
+rates over many gear sets are docs/diagnosis.md's table (tests/diagnose/rates.py).
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from rackqc.pipeline.diagnose import diagnose
+from rackqc.sample_data.hidden import OUTSIDE_CHANNEL
+from rackqc.sample_data.plant import generate_plant
+
+N_SETS = 3
+
+
+def diagnosed(tmp_path, read_plant, seed_for, **plant):
+    seed = seed_for(*sorted(f"{k}={v}" for k, v in plant.items()))
+    truth = generate_plant(tmp_path, N_SETS, seed, **plant)
+    return truth, [(case, diagnose(case.run, case.product, case.rack, case.prediction()))
+                   for case in read_plant(tmp_path, seed)]
+
+
+@pytest.mark.parametrize("error, term", [("engagement_shape", "engagement_shape"),
+                                         ("position_shift", "position_shift")])
+def test_a_wrong_baseline_is_reported_as_model_form_not_as_a_catalogue_effect(error, term, tmp_path, read_plant,
+                                                                             seed_for):
+    truth, runs = diagnosed(tmp_path, read_plant, seed_for, model_errors=(error,))
+    for case, d in runs:
+        assert d.missing == (), f"{case.label()}: {error} taken for {d.missing}"
+        found = [u for u in d.unexplained if u.domain == "model_form" and u.detail["term"] == term]
+        assert found, f"{case.label()}: {error} not reported: {[u.domain for u in d.unexplained]}"
+        assert "not a physical effect" in found[0].description
+        true = truth["gear_sets"][case.gear_set]["model_errors"][error]
+        if error == "engagement_shape":       # the smoothstep blend: a = 1, c = 0
+            assert found[0].detail["params"]["a"] == pytest.approx(1.0, abs=0.2), f"{case.label()}: {found[0]}"
+        else:                                  # the shift, shared with the shape term: its sign and size
+            assert 0.4 * abs(true) < found[0].detail["params"]["delta"] * (1 if true > 0 else -1) < 1.2 * abs(true), \
+                f"{case.label()}: δ {found[0].detail['params']} vs {true}"
+
+
+def test_a_gain_below_the_cmm_floor_is_not_taken_for_a_catalogue_effect(tmp_path, read_plant, seed_for):
+    """A constant 5-10 % gain lies inside the per-space span (the prediction is per-space values
+    interpolated), below the CMM's floor here: it cannot be seen, and nothing is blamed for it."""
+    _, runs = diagnosed(tmp_path, read_plant, seed_for, model_errors=("gain",))
+    for case, d in runs:
+        assert d.missing == (), f"{case.label()}: gain taken for {d.missing}"
+
+
+@pytest.mark.parametrize("effect, domain", [("roll_gain_along_stroke", "model_form"),
+                                            ("within_tooth_ripple", "periodic_position")])
+def test_an_effect_outside_the_catalogue_is_unexplained_on_its_channel(effect, domain, tmp_path, read_plant,
+                                                                     seed_for):
+    _, runs = diagnosed(tmp_path, read_plant, seed_for, hidden=(effect,))
+    for case, d in runs:
+        assert d.missing == (), f"{case.label()}: {effect} attributed to {d.missing}"
+        mine = [u.domain for u in d.unexplained if u.channel == OUTSIDE_CHANNEL[effect]]
+        assert domain in mine, f"{case.label()}: {[(u.channel, u.domain) for u in d.unexplained]}"
+
+
+def test_model_form_terms_stay_out_of_the_candidates_and_the_json_contract(tmp_path, read_plant, seed_for):
+    _, runs = diagnosed(tmp_path, read_plant, seed_for, model_errors=("engagement_shape",))
+    data = runs[0][1].to_dict()
+    assert not [c for c in data["candidates"] if c["effect"].startswith("model_form:")]
+    assert {"model_form"} <= {u["domain"] for u in data["unexplained"]}
