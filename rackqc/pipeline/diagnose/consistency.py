@@ -15,10 +15,12 @@ rack pitch wide, each holding both strokes (docs/diagnosis.md, "Out-of-sample er
 from __future__ import annotations
 
 from dataclasses import replace
-from typing import Callable, Sequence
+import math
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from rackqc.pipeline.diagnose.coloured import ColouredNoise, inflation
 from rackqc.pipeline.diagnose.fit import fit_model
 from rackqc.pipeline.diagnose.problem import Problem, Term
 from rackqc.pipeline.diagnose.selection import Selection
@@ -93,6 +95,44 @@ def drop_unpredictive(problem: Problem, selection: Selection, folds: np.ndarray,
                           for c in problem.channels_of(worst))
         notes[worst] = f"does not lower the out-of-sample error ({words})"
         kept.remove(worst)
+    return _without(problem, selection, kept, notes)
+
+
+def drop_noise_explained(problem: Problem, selection: Selection, coloured: Mapping[str, ColouredNoise],
+                         threshold: float, checked: Callable[[str], bool]) -> Selection:
+    """The selection without the terms whose ΔBIC misses ``threshold`` once their Δχ² is weighed under
+    the channels' coloured noise (:mod:`rackqc.pipeline.diagnose.coloured`), weakest first."""
+    kept = list(selection.selected)
+    notes: dict[str, str] = {}
+    while coloured:
+        final = fit_model(problem, kept)
+        criteria = {}
+        for n in (m for m in kept if checked(m)):
+            channels = [c for c in problem.channels_of(n) if c in coloured]
+            if not channels:
+                continue
+            without = fit_model(problem, [m for m in kept if m != n])
+            contribution = problem.terms[n].contribution(final.values[n])
+            gain = sum((without.chi2_by_channel[c] - final.chi2_by_channel[c])
+                       / (inflation(contribution[c][problem.channels[c].rows], coloured[c],
+                                    problem.channels[c].noise.sigma_white) if c in coloured else 1.0)
+                       for c in problem.channels_of(n))
+            criteria[n] = -gain + problem.rank(n) * math.log(max(problem.samples(problem.channels_of(n)), 2))
+        if not criteria:
+            break
+        worst = max(criteria, key=criteria.get)
+        if criteria[worst] <= threshold:
+            break
+        words = ", ".join(f"{c}: AR(1) φ {coloured[c].phi:.4g}, σ {coloured[c].sigma:.3g}"
+                          for c in problem.channels_of(worst) if c in coloured)
+        notes[worst] = (f"explained by coloured sensor noise ({words}): ΔBIC {criteria[worst]:.1f} "
+                        "with the noise's slow part weighed")
+        kept.remove(worst)
+    return _without(problem, selection, kept, notes)
+
+
+def _without(problem: Problem, selection: Selection, kept: list[str], notes: dict[str, str]) -> Selection:
+    """The selection refitted with ``kept``; the dropped ones (``notes``: why) stay as candidates."""
     if not notes:
         return selection
     final = fit_model(problem, kept)

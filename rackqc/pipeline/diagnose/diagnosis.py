@@ -23,7 +23,8 @@ from rackqc.physics.prediction import Prediction
 from rackqc.domain.channels import channel
 from rackqc.pipeline.diagnose.candidates import EffectSpec, resolve_effects
 from rackqc.pipeline.diagnose.cmm import expected_space_sigma
-from rackqc.pipeline.diagnose.consistency import BLOCK_PITCHES, drop_unpredictive, position_folds
+from rackqc.pipeline.diagnose.coloured import ColouredNoise, estimate_coloured
+from rackqc.pipeline.diagnose.consistency import BLOCK_PITCHES, drop_noise_explained, drop_unpredictive, position_folds
 from rackqc.pipeline.diagnose.model_form import describe, is_model_form, model_form_terms
 from rackqc.pipeline.diagnose.fit import model_residuals
 from rackqc.pipeline.diagnose.floor import Floor, refine_floor
@@ -143,6 +144,8 @@ def diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
     folds = position_folds(run_data.kinematics.rack_position_mm, BLOCK_PITCHES * product.transverse_pitch_mm)
     selection = drop_unpredictive(problem, selection, folds, lambda name: not is_model_form(name))
+    coloured = coloured_noise(problem, model_residuals(problem, selection.final), run_data.kinematics)
+    selection = drop_noise_explained(problem, selection, coloured, threshold, lambda name: True)
     remaining = model_residuals(problem, selection.final)
     expected = expected_space_sigma(product, rack, cmm_uncertainty)
     floors = refine_floor(problem, selection.final, remaining, run_data.kinematics, product, threshold,
@@ -173,6 +176,17 @@ def prepare(run_data: RunData, product: Product, rack: RackGeometry,
     if model_form:
         candidates += model_form_terms(predicted)
     return build_problem(raw_residuals(run_data, predicted), ctx, candidates)
+
+
+def coloured_noise(problem: Problem, remaining: Mapping[str, np.ndarray], kin: Kinematics) -> dict[str, ColouredNoise]:
+    """Per channel, the AR(1) sensor noise the residual after the selected terms shows (none: left out)."""
+    out = {}
+    for name, ch in problem.channels.items():
+        found = estimate_coloured(remaining[name], kin.rack_position_mm[ch.rows], kin.direction[ch.rows],
+                                  ch.noise.sigma_white)
+        if found:
+            out[name] = found
+    return out
 
 
 def _channels(prediction: Prediction | Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:

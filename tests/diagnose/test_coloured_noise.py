@@ -1,0 +1,50 @@
+"""Issue 13, part 5: slowly correlated sensor noise is estimated from the run and not taken for an effect."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rackqc.domain.kinematics import Kinematics
+from rackqc.pipeline.diagnose import diagnose
+from rackqc.pipeline.diagnose.coloured import ColouredNoise, estimate_coloured, inflation
+from rackqc.sample_data.design import DEFAULT_PRODUCT
+from rackqc.sample_data.hidden import ar1_noise
+from rackqc.sample_data.plant import generate_plant
+
+
+@pytest.fixture(scope="module")
+def kin() -> Kinematics:
+    return Kinematics.rack_drive(DEFAULT_PRODUCT, stroke_mm=75.0, speed_mm_s=5.0, rate_hz=100.0)
+
+
+def test_the_stroke_difference_finds_the_ar1_noise_and_ignores_what_is_locked_to_the_rack(kin):
+    rng = np.random.default_rng(4)
+    s = kin.rack_position_mm
+    locked = 5.0 * np.sin(2 * np.pi * s / 48.0) + 2.0 * np.round(s / 7.0)      # a runout-like line, steps
+    friction = 3.0 * kin.direction
+    white = rng.normal(0.0, 0.4, len(s))
+    found = estimate_coloured(locked + friction + white + ar1_noise(0.99, 0.3, len(s), rng), s, kin.direction, 0.4)
+    assert found is not None and 0.98 < found.phi < 0.996 and 0.15 < found.sigma < 0.36, found
+    # White noise and anything the two strokes share: nothing coloured.
+    assert estimate_coloured(locked + friction + rng.normal(0.0, 0.4, len(s)), s, kin.direction, 0.4) is None
+
+
+def test_inflation_is_large_for_a_slow_contribution_and_none_for_a_fast_one(kin):
+    noise = ColouredNoise(0.99, 0.4)
+    slow = kin.time_s.astype(float)                                            # a drift
+    assert inflation(slow, noise, 0.4) == pytest.approx(1 + (1 + 0.99) / (1 - 0.99), rel=0.1)
+    fast = np.cos(np.pi * np.arange(len(slow)))                                # alternating samples
+    assert inflation(fast, noise, 0.4) == pytest.approx(1.0, abs=0.02)
+
+
+@pytest.mark.slow
+def test_slow_sensor_drift_below_the_white_noise_is_not_taken_for_an_effect(tmp_path, read_plant, seed_for):
+    """AR(1) φ 0.99 of 0.2 µm on the yoke (0.35-0.45 µm white) made a catalogue effect in 6 of 10 clean
+    gear sets before the check (tests/diagnose/rates.py --seed 1 at c50c0a8); allowed here: 1 of 6."""
+    seed = seed_for("coloured", "0.99")
+    generate_plant(tmp_path, 6, seed, coloured_noise={"yoke_position": (0.99, 0.2)})
+    cases = read_plant(tmp_path, seed)
+    claimed = [(c.gear_set, d.missing) for c in cases
+               for d in [diagnose(c.run, c.product, c.rack, c.prediction())] if d.missing]
+    assert len(claimed) <= 1, f"seed {seed}: {claimed}"
