@@ -104,15 +104,16 @@ def drop_noise_explained(problem: Problem, selection: Selection, coloured: Mappi
     the channels' coloured noise (:mod:`rackqc.pipeline.diagnose.coloured`), weakest first."""
     kept = list(selection.selected)
     notes: dict[str, str] = {}
+    tangent = {n: problem.terms[n].linearized(selection.final.values[n]) for n in kept}   # as drop_unpredictive
     while coloured:
-        final = fit_model(problem, kept)
+        final = fit_model(problem, [tangent[m] for m in kept])
         criteria = {}
         for n in (m for m in kept if checked(m)):
             channels = [c for c in problem.channels_of(n) if c in coloured]
             if not channels:
                 continue
-            without = fit_model(problem, [m for m in kept if m != n])
-            contribution = problem.terms[n].contribution(final.values[n])
+            without = fit_model(problem, [tangent[m] for m in kept if m != n])
+            contribution = tangent[n].contribution(final.values[n])
             gain = sum((without.chi2_by_channel[c] - final.chi2_by_channel[c])
                        / (inflation(contribution[c][problem.channels[c].rows], coloured[c],
                                     problem.channels[c].noise.sigma_white) if c in coloured else 1.0)
