@@ -128,13 +128,14 @@ def run_diagnose_stage(data: Path | None, db: str | None, serials: list[str] | N
     from rackqc.pipeline.diagnose.run import diagnose_stage
 
     with _storage_guard(data, db, "the next run diagnoses the gear sets left"):
-        _, engine, _, series = open_store(data, db)
+        settings, engine, _, series = open_store(data, db)
         try:
             with _bar(progress) as bar:
                 task = bar.add_task("diagnose", total=None)
                 summary = diagnose_stage(engine, series, serials, workers,
                                          on_plan=lambda n: bar.update(task, total=n),
-                                         on_gear_set=lambda serial: bar.advance(task))
+                                         on_gear_set=lambda serial: bar.advance(task),
+                                         cmm_uncertainty=settings.cmm_uncertainty_table)
         finally:
             engine.dispose()
     return summary

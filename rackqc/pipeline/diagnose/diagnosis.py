@@ -16,15 +16,19 @@ from typing import Iterable, Mapping, Sequence
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from rackqc.domain.channels import SHORT_NAMES
+from rackqc.domain.channels import SHORT_NAMES, channel
 from rackqc.domain.kinematics import Kinematics, mesh_phase
 from rackqc.domain.product import Product
 from rackqc.effects.base import EffectContext
 from rackqc.physics.geometry import RackGeometry
 from rackqc.physics.prediction import Prediction
 from rackqc.pipeline.diagnose.candidates import EffectSpec, resolve_effects
+from rackqc.pipeline.diagnose.cmm import expected_space_sigma
+from rackqc.pipeline.diagnose.coloured import ColouredNoise, estimate_coloured
+from rackqc.pipeline.diagnose.consistency import BLOCK_PITCHES, drop_noise_explained, drop_unpredictive, position_folds
 from rackqc.pipeline.diagnose.fit import model_residuals
 from rackqc.pipeline.diagnose.floor import Floor, refine_floor
+from rackqc.pipeline.diagnose.model_form import describe, is_model_form, model_form_terms
 from rackqc.pipeline.diagnose.problem import Problem, build_problem
 from rackqc.pipeline.diagnose.residuals import raw_residuals, remove_offset, rms
 from rackqc.pipeline.diagnose.rundata import UNITS, RunData
@@ -41,7 +45,10 @@ class ChannelReport:
     """One channel: residual RMS after the file offset, its noise floor, and whether it holds structure.
 
     rms_after: RMS left after the effects concluded missing. sensor_noise,
-    space_noise: the two parts of the floor (docs/diagnosis.md).
+    space_noise: the two parts of the floor (docs/diagnosis.md). space_noise_run: σ_s the run
+    shows; space_noise_cmm: σ_s the CMM's stated uncertainty explains (NaN for channels the CMM
+    report does not reach); space_noise is the run's unless it is significantly beyond the CMM's,
+    then the CMM's, and the excess is reported under ``unexplained`` (domain ``space_scatter``).
     """
 
     channel: str
@@ -53,6 +60,8 @@ class ChannelReport:
     sensor_noise: float
     space_noise: float
     n_samples: int
+    space_noise_run: float = float("nan")
+    space_noise_cmm: float = float("nan")
 
 
 @dataclass(frozen=True, eq=False)
@@ -100,7 +109,8 @@ class Diagnosis:
     def from_json(cls, data: str | Mapping) -> "Diagnosis":
         """The Diagnosis back from :meth:`to_json` text (or :meth:`to_dict` data)."""
         d = json.loads(data) if isinstance(data, str) else data
-        channels = tuple(ChannelReport(**(v | {"channel": SHORT_TO_CANONICAL[k]})) for k, v in d["channels"].items())
+        channels = tuple(ChannelReport(**({f: float("nan") if x is None else x for f, x in v.items()}
+                                          | {"channel": SHORT_TO_CANONICAL[k]})) for k, v in d["channels"].items())
         candidates = tuple(Candidate(
             name=c["effect"], channels=tuple(SHORT_TO_CANONICAL[x] for x in c["channels"]),
             criterion=c["criterion"], explained_fraction=c["explained_fraction"],
@@ -119,7 +129,8 @@ def diagnose(run_data: RunData, product: Product, rack: RackGeometry,
              baseline_prediction: Prediction | Mapping[str, np.ndarray],
              effects: Iterable[EffectSpec] | None = None, *, model: str = "analytical",
              threshold: float = DELTA_BIC_THRESHOLD,
-             plugins: Sequence[str | os.PathLike] | None = None) -> Diagnosis:
+             plugins: Sequence[str | os.PathLike] | None = None,
+             cmm_uncertainty: Mapping[str, float] | None = None) -> Diagnosis:
     """Diagnose one run against candidate effects (default: every registered effect).
 
     run_data: from :func:`~rackqc.pipeline.diagnose.rundata.from_bench_run`.
@@ -127,43 +138,73 @@ def diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     positions carry the CMM-scatter part of the noise model).
     baseline_prediction: the model's prediction on ``run_data.kinematics``.
     model: name of the baseline model, for the report.
+    cmm_uncertainty: U (k = 2) per characteristic kind of the CMM that measured ``rack``
+    (:meth:`rackqc.config.Settings.cmm_uncertainty`; default :data:`rackqc.config.CMM_UNCERTAINTY`).
 
     Runs on one BLAS thread, wherever it is called: a fit's last digits follow the thread count, so
     the stored diagnosis (a pool's worker or the stage's own process), ``rackqc diagnose`` and the
     pages give the same numbers for the same run.
     """
     with threadpool_limits(1):
-        return _diagnose(run_data, product, rack, baseline_prediction, effects, model, threshold, plugins)
+        return _diagnose(run_data, product, rack, baseline_prediction, effects, model, threshold, plugins,
+                         cmm_uncertainty)
 
 
 def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
               baseline_prediction: Prediction | Mapping[str, np.ndarray], effects: Iterable[EffectSpec] | None,
-              model: str, threshold: float, plugins: Sequence[str | os.PathLike] | None) -> Diagnosis:
-    problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins)
-    selection = forward_select(problem, threshold=threshold)
+              model: str, threshold: float, plugins: Sequence[str | os.PathLike] | None,
+              cmm_uncertainty: Mapping[str, float] | None) -> Diagnosis:
+    problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True)
+    selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
+    folds = position_folds(run_data.kinematics.rack_position_mm, BLOCK_PITCHES * product.transverse_pitch_mm)
+    selection = drop_unpredictive(problem, selection, folds, lambda name: not is_model_form(name))
+    coloured = coloured_noise(problem, model_residuals(problem, selection.final), run_data.kinematics)
+    selection = drop_noise_explained(problem, selection, coloured, threshold, lambda name: True)
     remaining = model_residuals(problem, selection.final)
-    floors = refine_floor(problem, selection.final, remaining, run_data.kinematics, product, threshold)
+    expected = expected_space_sigma(product, rack, cmm_uncertainty)
+    floors = refine_floor(problem, selection.final, remaining, run_data.kinematics, product, threshold,
+                          expected, _channels(baseline_prediction), rack.position_mm)
     channels = channel_reports(problem, remaining, floors)
     unexplained = unexplained_structure(problem, selection, remaining, floors, run_data.kinematics, product, rack)
-    missing = tuple(c.name for c in selection.candidates if c.selected and c.plausible)
+    missing = tuple(c.name for c in selection.candidates if c.selected and c.plausible and not is_model_form(c.name))
+    unexplained = tuple(sorted(model_form_findings(problem, selection) + unexplained, key=_report_order))
     kin = run_data.kinematics
     phase = mesh_phase(kin.pinion_angle_deg, kin.rack_position_mm, rack.position_mm, product.pinion.teeth)
     note = "" if problem.channels else (
         "nothing to compare: the baseline has no value on this run"
         + (f" (the rack geometry misses spaces {rack.missing_spaces()})" if rack.missing_spaces() else ""))
-    return Diagnosis(run_data.gear_set, model, run_data.test, channels, selection.candidates, missing,
+    candidates = tuple(c for c in selection.candidates if not is_model_form(c.name))
+    return Diagnosis(run_data.gear_set, model, run_data.test, channels, candidates, missing,
                      unexplained, dict(run_data.meta), threshold, phase, note)
 
 
 def prepare(run_data: RunData, product: Product, rack: RackGeometry,
             baseline_prediction: Prediction | Mapping[str, np.ndarray],
             effects: Iterable[EffectSpec] | None = None,
-            plugins: Sequence[str | os.PathLike] | None = None) -> Problem:
-    """The run's diagnosis problem: residual channels, their noise models, candidate terms."""
-    predicted = baseline_prediction.channels() if isinstance(baseline_prediction, Prediction) \
-        else dict(baseline_prediction)
+            plugins: Sequence[str | os.PathLike] | None = None, model_form: bool = False) -> Problem:
+    """The run's diagnosis problem: residual channels, their noise models, candidate terms
+    (with ``model_form``, also the generic terms of :mod:`~rackqc.pipeline.diagnose.model_form`)."""
+    predicted = _channels(baseline_prediction)
     ctx = EffectContext(run_data.kinematics, product, rack, predicted)
-    return build_problem(raw_residuals(run_data, predicted), ctx, resolve_effects(effects, product, plugins))
+    candidates = resolve_effects(effects, product, plugins)
+    if model_form:
+        candidates += model_form_terms(predicted)
+    return build_problem(raw_residuals(run_data, predicted), ctx, candidates)
+
+
+def coloured_noise(problem: Problem, remaining: Mapping[str, np.ndarray], kin: Kinematics) -> dict[str, ColouredNoise]:
+    """Per channel, the AR(1) sensor noise the residual after the selected terms shows (none: left out)."""
+    out = {}
+    for name, ch in problem.channels.items():
+        found = estimate_coloured(remaining[name], kin.rack_position_mm[ch.rows], kin.direction[ch.rows],
+                                  ch.noise.sigma_white)
+        if found:
+            out[name] = found
+    return out
+
+
+def _channels(prediction: Prediction | Mapping[str, np.ndarray]) -> dict[str, np.ndarray]:
+    return prediction.channels() if isinstance(prediction, Prediction) else dict(prediction)
 
 
 def channel_reports(problem: Problem, remaining: Mapping[str, np.ndarray],
@@ -174,7 +215,8 @@ def channel_reports(problem: Problem, remaining: Mapping[str, np.ndarray],
         noise = floors[name].noise
         value = rms(remove_offset(ch.y)[0])
         out.append(ChannelReport(name, UNITS[name], value, noise.floor, bool(value > STRUCTURE_MARGIN * noise.floor),
-                                 rms(remaining[name]), noise.sigma_white, noise.sigma_space, ch.n))
+                                 rms(remaining[name]), noise.sigma_white, noise.sigma_space, ch.n,
+                                 floors[name].sigma_space_run, floors[name].sigma_space_cmm))
     return tuple(out)
 
 
@@ -186,15 +228,69 @@ def unexplained_structure(problem: Problem, selection: Selection, remaining: Map
     out = []
     for name, ch in problem.channels.items():
         floor = floors[name]
-        if not (rms(remaining[name]) > STRUCTURE_MARGIN * floor.noise.floor or floor.structured_blocks):
+        if floor.excess:
+            out.append(excess_structure(name, floor, remaining[name]))
+        if not (rms(remaining[name]) > STRUCTURE_MARGIN * floor.noise.floor or floor.structured_blocks
+                or floor.excess):
             continue
         used = [n for n in selection.selected if name in problem.channels_of(n)]
-        label = SHORT_NAMES[name] + (f" (left after {', '.join(used)})" if used else " (no candidate effect explains it)")
+        effects = [n for n in used if not is_model_form(n)]
+        forms = [problem.terms[n].effect.kind.replace("_", " ") for n in used if is_model_form(n)]
+        label = SHORT_NAMES[name] + (f" (left after {', '.join(effects)}" if effects
+                                     else " (no candidate effect explains it") \
+            + (f"; after the model form's {', '.join(forms)})" if forms else ")")
         sub = Kinematics(*(np.asarray(a)[ch.rows] for a in (kin.time_s, kin.rack_position_mm, kin.direction,
                                                               kin.pinion_angle_deg)))
         out += describe_structure(name, label, UNITS[name], remaining[name], sub, floor.noise,
                                   product, rack.position_mm)
-    return tuple(sorted(out, key=lambda s: -s.fraction_of_residual))
+    return tuple(sorted(out, key=_report_order))
+
+
+def _report_order(s: Structure) -> tuple:
+    """Largest share first; the floor test's finding last: it says the spaces hold more than the CMM
+    explains, the domains say what shape that has (a vibration inflates the per-space estimate too)."""
+    return s.domain == "space_scatter", -s.fraction_of_residual
+
+
+#: A model-form term yields to a physical effect unless its ΔBIC is better by this much: a plug-in
+#: that writes the same shape down as physics (a gain with its own constant part) is the answer.
+MODEL_FORM_HANDICAP = 10.0
+
+
+def model_form_handicap(name: str) -> float:
+    return MODEL_FORM_HANDICAP if is_model_form(name) else 0.0
+
+
+def model_form_findings(problem: Problem, selection: Selection) -> tuple[Structure, ...]:
+    """The selected model-form terms, in words, under ``unexplained`` (domain ``model_form``)."""
+    out = []
+    for c in selection.candidates:
+        if c.selected and c.plausible and is_model_form(c.name):
+            term = problem.terms[c.name].effect
+            out.append(Structure(term.channel, "model_form", describe(term, c.params, c.explained_fraction),
+                                 c.explained_fraction, {"term": term.kind, "params": dict(c.params),
+                                                        "stderr": dict(c.stderr), "criterion": c.criterion}))
+    return tuple(out)
+
+
+def excess_structure(name: str, floor: Floor, remaining: np.ndarray) -> Structure:
+    """The per-space scatter beyond the CMM's, in words (domain ``space_scatter``)."""
+    e, ch = floor.excess, channel(name)
+    unit = ch.symbol
+    text = (f"{ch.label}: the per-space residual is {e.ratio:.1f}× what the CMM's uncertainty explains "
+            f"(σ {e.sigma_run:.3g} {unit} a space against {e.sigma_cmm:.3g} {unit})")
+    if e.spaces:
+        text += "; spaces " + ", ".join(f"{k:02d}" for k in e.spaces[:6]) + " stand out"
+    links = [(abs(r), f"the predicted {ch.label} (r = {r:.2f})") for r in (e.with_baseline,) if np.isfinite(r)]
+    links += [(abs(r), f"the rack position (r = {r:.2f})") for r in (e.with_position,) if np.isfinite(r)]
+    strong = [words for size, words in sorted(links, reverse=True) if size >= 0.5]
+    text += f"; it correlates with {strong[0]}" if strong else "; it follows neither the prediction nor the position"
+    weight = float(np.mean(np.sum(floor.noise.basis ** 2, axis=1)))
+    share = (e.sigma_run ** 2 - e.sigma_cmm ** 2) * weight / max(rms(remaining) ** 2, 1e-300)
+    return Structure(name, "space_scatter", text, float(np.clip(share, 0.0, 1.0)),
+                     {"ratio": e.ratio, "sigma_space_run": e.sigma_run, "sigma_space_cmm": e.sigma_cmm,
+                      "statistic": e.statistic, "spaces": list(e.spaces),
+                      "correlation_with_baseline": e.with_baseline, "correlation_with_position": e.with_position})
 
 
 def _candidate_dict(c: Candidate) -> dict:

@@ -21,7 +21,7 @@ from __future__ import annotations
 import hashlib
 import json
 from collections import Counter
-from collections.abc import Callable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from datetime import datetime
 from functools import lru_cache
@@ -30,10 +30,11 @@ import numpy as np
 import pandas as pd
 from sqlalchemy import Connection, Engine, delete, insert, select
 
+from rackqc.config import cmm_uncertainty_of
 from rackqc.db import models as m
 from rackqc.db.engine import read_only_engine, session_factory
 from rackqc.db.series import SeriesStore
-from rackqc.domain.channels import CHANNELS, PREDICTED, RECORDED, BenchTest, align_free_zero
+from rackqc.domain.channels import CHANNELS, PREDICTED, RECORDED, BenchTest
 from rackqc.domain.kinematics import Kinematics
 from rackqc.domain.product import Product, StoredDesignInvalid, stored_product
 from rackqc.physics.geometry import RackGeometry
@@ -42,7 +43,7 @@ from rackqc.pipeline.diagnose.rundata import RunData, measured_channels, stored_
 from rackqc.pipeline.parallel import executor, worker_count
 
 #: Part of every input hash: a change of the method or of this stage's rows makes everything due again.
-RULES_VERSION = "diagnosis-1"
+RULES_VERSION = "diagnosis-2"
 #: The run diagnosed: the rack drive has both strokes and every pinion angle (docs/diagnosis.md).
 TEST = BenchTest.RACK_DRIVE.value
 #: Gear sets from which ``workers=None`` starts a process pool: a worker's start and imports
@@ -87,6 +88,7 @@ class Job:
     cmm_report_id: int | None
     batch: str | None
     input_hash: str
+    cmm_uncertainty: dict[str, float] = field(default_factory=dict)   # U (k = 2) of the report's CMM
 
 
 @dataclass(frozen=True)
@@ -100,11 +102,13 @@ class GearSetTask:
 
 def diagnose_stage(engine: Engine, series: SeriesStore, serials: Sequence[str] | None = None,
                    workers: int | None = None, on_plan: Callable[[int], None] | None = None,
-                   on_gear_set: Callable[[str], None] | None = None) -> DiagnoseSummary:
-    """Diagnose every gear set (of ``serials``, or all) whose baseline inputs changed, and store it."""
+                   on_gear_set: Callable[[str], None] | None = None,
+                   cmm_uncertainty: dict | None = None) -> DiagnoseSummary:
+    """Diagnose every gear set (of ``serials``, or all) whose baseline inputs changed, and store it.
+    ``cmm_uncertainty``: the ``[cmm_uncertainty]`` table of the configuration (per CMM machine)."""
     summary = DiagnoseSummary()
     with engine.connect() as conn:
-        tasks, stale = plan(conn, serials, summary)
+        tasks, stale = plan(conn, serials, summary, cmm_uncertainty or {})
     if stale:
         with session_factory(engine).begin() as session:
             session.execute(delete(m.Diagnosis).where(m.Diagnosis.id.in_(stale)))
@@ -127,7 +131,7 @@ def diagnose_stage(engine: Engine, series: SeriesStore, serials: Sequence[str] |
 
 # --- what is due -----------------------------------------------------------------------------
 
-def plan(conn: Connection, serials: Sequence[str] | None, summary: DiagnoseSummary
+def plan(conn: Connection, serials: Sequence[str] | None, summary: DiagnoseSummary, uncertainty_table: dict
          ) -> tuple[list[GearSetTask], list[int]]:
     """The gear sets to diagnose now, and the ids of stored diagnoses no current baseline backs."""
     BR, GS = m.BenchRun, m.GearSet
@@ -146,8 +150,9 @@ def plan(conn: Connection, serials: Sequence[str] | None, summary: DiagnoseSumma
                                     .where(P.bench_run_id.in_(ids), P.model_version_id.in_(list(baselines))))
                              for ids in _id_chunks(latest["id"])] or [_empty()], ignore_index=True)
     report_ids = sorted({int(r) for r in predictions["cmm_report_id"].dropna()})
-    batches = {rid: batch for ids in _id_chunks(report_ids) for rid, batch in
-               conn.execute(select(m.CmmReport.id, m.CmmReport.batch).where(m.CmmReport.id.in_(ids)))}
+    reports = {rid: (batch, machine) for ids in _id_chunks(report_ids) for rid, batch, machine in
+               conn.execute(select(m.CmmReport.id, m.CmmReport.batch, m.CmmReport.machine)
+                            .where(m.CmmReport.id.in_(ids)))}
     D = m.Diagnosis
     stored_query = select(D.id, D.gear_set_serial, D.model_version_id, D.input_hash)
     if serials:
@@ -167,16 +172,18 @@ def plan(conn: Connection, serials: Sequence[str] | None, summary: DiagnoseSumma
             continue
         jobs = []
         for p in ok.itertuples(index=False):
-            digest = input_hash(p.input_hash, fingerprint)
+            report = None if pd.isna(p.cmm_report_id) else int(p.cmm_report_id)
+            batch, machine = reports.get(report, (None, None))
+            uncertainty = cmm_uncertainty_of(uncertainty_table, machine)
+            digest = input_hash(p.input_hash, fingerprint, uncertainty)
             key = (run.gear_set_serial, int(p.model_version_id))
             backed.add(key)
             if stored.get(key, (None, None))[1] == digest:
                 summary.unchanged += 1
                 continue
-            report = None if pd.isna(p.cmm_report_id) else int(p.cmm_report_id)
             jobs.append(Job(int(run.id), run.series_path, run.station, run.operator, run.started_at.to_pydatetime(),
                             int(p.model_version_id), baselines[int(p.model_version_id)], int(p.id), p.series_path,
-                            report, batches.get(report), digest))
+                            report, batch, digest, uncertainty))
         if jobs:
             tasks.append(GearSetTask(run.gear_set_serial, run.rack_serial, run.product_id,
                                      designs.get(run.product_id), tuple(jobs)))
@@ -191,11 +198,12 @@ def effects_fingerprint() -> list[str]:
     return sorted(available_effects())
 
 
-def input_hash(prediction_hash: str, effects: list[str]) -> str:
+def input_hash(prediction_hash: str, effects: list[str], cmm_uncertainty: dict[str, float] | None = None) -> str:
     """sha256 of what a stored diagnosis is a function of: its baseline prediction's inputs (which
-    name the report, the run, the design, the model version and the model's code), the effects
-    and :data:`RULES_VERSION`."""
-    payload = json.dumps([RULES_VERSION, prediction_hash, effects], separators=(",", ":"))
+    name the report, the run, the design, the model version and the model's code), the effects,
+    the stated uncertainty of the CMM that measured the rack, and :data:`RULES_VERSION`."""
+    payload = json.dumps([RULES_VERSION, prediction_hash, effects, sorted((cmm_uncertainty or {}).items())],
+                         separators=(",", ":"))
     return hashlib.sha256(payload.encode()).hexdigest()
 
 
@@ -235,8 +243,9 @@ def diagnose_gear_set(task: GearSetTask, conn: Connection, series: SeriesStore
             if job.series_path not in samples:
                 samples[job.series_path] = series.read_run(job.series_path)
             run = job_run_data(task, job, samples[job.series_path])
-            predicted = baseline_channels(run.measured, series.read_run(job.prediction_path))
-            report = diagnose(run, product, racks[job.cmm_report_id], predicted, model=job.version).to_dict()
+            predicted = baseline_channels(series.read_run(job.prediction_path))
+            report = diagnose(run, product, racks[job.cmm_report_id], predicted, model=job.version,
+                              cmm_uncertainty=job.cmm_uncertainty or None).to_dict()
         except Exception as exc:  # noqa: BLE001 - the method's own failure is that gear set's error row
             first = (str(exc).strip().splitlines() or [""])[0]
             out.append((_row(task, job, "error", f"{_where(task, job)}: {type(exc).__name__}: {first}"), []))
@@ -251,10 +260,10 @@ def job_run_data(task: GearSetTask, job: Job, samples: pd.DataFrame) -> RunData:
                            job.station, job.operator, job.started_at, job.batch, task.rack_serial)
 
 
-def baseline_channels(measured: Mapping[str, np.ndarray], frame: pd.DataFrame) -> dict[str, np.ndarray]:
-    """A stored prediction's channels, the free-zero ones shifted onto the measurement, as every
-    prediction is shown and diagnosed."""
-    return align_free_zero(measured, {c: frame[c].to_numpy(float) for c in PREDICTED if c in frame})
+def baseline_channels(frame: pd.DataFrame) -> dict[str, np.ndarray]:
+    """A stored prediction's channels as the model gave them: the effects are fitted against the
+    model's own prediction, the files' zeros are nuisance offsets of the fit (docs/diagnosis.md)."""
+    return {c: frame[c].to_numpy(float) for c in PREDICTED if c in frame}
 
 
 def diagnosis_rows(task: GearSetTask, job: Job, report: dict) -> tuple[dict, list[dict]]:
