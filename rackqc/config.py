@@ -16,6 +16,12 @@ from pathlib import Path
 
 CONFIG_FILE = "rackqc.toml"
 DEFAULT_DATA_DIR = "rackqc-data"
+#: Seconds a file must stay unmodified before it is ingested: a station's slowest write of one
+#: file pauses well under this, and the night is hours long. ``RACKQC_SETTLE_S=0`` for tests.
+DEFAULT_SETTLE_S = 5.0
+#: What the ingester does with a symbolic link in the inbox: refuse it unread, or copy its bytes in.
+SYMLINK_POLICIES = ("refuse", "copy")
+_KEYS = ("data_dir", "db", "characteristics", "settle_s", "symlinks")
 
 
 @dataclass(frozen=True)
@@ -24,6 +30,10 @@ class Settings:
     db_url: str
     #: The plant's characteristic names -> contract keys (``[characteristics]`` of rackqc.toml).
     characteristics: dict[str, str] = field(default_factory=dict)
+    #: Seconds a file must be unmodified before it is ingested (``settle_s``, ``RACKQC_SETTLE_S``).
+    settle_s: float = DEFAULT_SETTLE_S
+    #: ``refuse`` (default) or ``copy``: what a symbolic link in the inbox becomes (``symlinks``).
+    symlinks: str = "refuse"
 
     @property
     def series_root(self) -> Path:
@@ -52,7 +62,26 @@ class Settings:
         resolved = Path(data_dir if data_dir is not None else DEFAULT_DATA_DIR).expanduser().absolute()
 
         db = db or os.environ.get("RACKQC_DB") or file.get("db") or f"sqlite:///{resolved / 'rackqc.sqlite'}"
-        return cls(data_dir=resolved, db_url=db, characteristics=dict(file.get("characteristics", {})))
+        settle = os.environ.get("RACKQC_SETTLE_S") or file.get("settle_s", DEFAULT_SETTLE_S)
+        return cls(data_dir=resolved, db_url=db, characteristics=dict(file.get("characteristics", {})),
+                   settle_s=_settle_s(settle, config_file), symlinks=_symlinks(file.get("symlinks", "refuse"),
+                                                                              config_file))
+
+
+def _settle_s(value, source: Path) -> float:
+    try:
+        seconds = float(value)
+    except (TypeError, ValueError):
+        seconds = -1.0
+    if not seconds >= 0:
+        raise ValueError(f"{source} or RACKQC_SETTLE_S: settle_s {value!r} (expected seconds, a number >= 0)")
+    return seconds
+
+
+def _symlinks(value, source: Path) -> str:
+    if value not in SYMLINK_POLICIES:
+        raise ValueError(f"{source}: symlinks {value!r} (expected one of {', '.join(SYMLINK_POLICIES)})")
+    return value
 
 
 def _read_toml(path: Path) -> dict:
@@ -60,8 +89,8 @@ def _read_toml(path: Path) -> dict:
         return {}
     with path.open("rb") as f:
         data = tomllib.load(f)
-    unknown = set(data) - {"data_dir", "db", "characteristics"}
+    unknown = set(data) - set(_KEYS)
     if unknown:
         # A typo such as ``data-dir`` would otherwise silently fall back to the default folder.
-        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)} (expected data_dir, db, characteristics)")
+        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)} (expected {', '.join(_KEYS)})")
     return data

@@ -27,6 +27,13 @@ def _in_ci() -> bool:
     return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
 
 
+@pytest.fixture(autouse=True)
+def no_settle_time(monkeypatch: pytest.MonkeyPatch) -> None:
+    """Tests write their inbox files a moment before ingesting them: no settle time (rackqc.config),
+    unless a test sets one itself."""
+    monkeypatch.setenv("RACKQC_SETTLE_S", "0")
+
+
 @pytest.fixture(params=["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)])
 def db_url(request: pytest.FixtureRequest, tmp_path: Path) -> Iterator[str]:
     if request.param == "sqlite":

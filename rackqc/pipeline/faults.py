@@ -97,6 +97,9 @@ def storage_faults(where: str, folder: Path | None = None, then: str | None = No
         fault = storage_fault(exc)
         if fault is None:
             raise
+        if isinstance(fault, InboxRefused):
+            # Nothing was started: the clean-ups would remove what another ingester of this inbox is writing.
+            raise fault from exc
         if folder is not None and _read_only(folder):
             fault = StorageFault("read-only file system", fault.detail)
         for cleanup in reversed(cleanups):
@@ -127,3 +130,22 @@ def remove_unreferenced_predictions(engine, series_root: Path) -> list[Path]:
             path.unlink(missing_ok=True)
             removed.append(path)
     return removed
+
+
+class InboxRefused(StorageFault):
+    """The ingester will not start on this inbox; nothing was read or moved, the files wait.
+
+    A :class:`StorageFault` so that every caller that already stops cleanly on one (the stages'
+    guard, the command line's exit 5) stops on this too, with its message and no traceback.
+    """
+
+    def __init__(self, message: str):
+        self.message = message
+        RuntimeError.__init__(self, message)
+        self.reason, self.detail, self.where, self.then = message, "", None, None
+
+    def __reduce__(self):
+        return InboxRefused, (self.message,)
+
+    def at(self, where: str, then: str | None = None) -> InboxRefused:
+        return self

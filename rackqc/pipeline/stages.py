@@ -18,6 +18,7 @@ from rackqc.db.series import SeriesStore
 from rackqc.pipeline.faults import describe, remove_unreferenced_predictions, storage_faults
 from rackqc.pipeline.ingest.keymap import KeyMap
 from rackqc.pipeline.ingest.run import Destinations, IngestSummary, ingest_inbox, remove_uncommitted_samples
+from rackqc.pipeline.ingest.safety import refuse_store_inside
 
 
 def open_store(data: Path | None = None, db: str | None = None):
@@ -29,7 +30,12 @@ def open_store(data: Path | None = None, db: str | None = None):
 
 
 def run_ingest(inbox: Path, data: Path | None, db: str | None,
-               progress: Callable[[], Progress] | None = None, workers: int | None = None) -> IngestSummary:
+               progress: Callable[[], Progress] | None = None, workers: int | None = None,
+               settle_s: float | None = None) -> IngestSummary:
+    """Ingest the inbox into the configured store; ``settle_s`` None: the configuration's settle time.
+    Raises InboxRefused (a StorageFault) before opening the store if the data folder is inside the inbox."""
+    settings = Settings.load(data_dir=data, db=db)
+    refuse_store_inside(inbox, [settings.data_dir])        # before the migrations create a database there
     # A full disk or a read-only store stops the run with StorageFault, its uncommitted samples removed.
     with _storage_guard(data, db, "the files not stored wait in the inbox for the next run") as cleanups:
         settings, engine, sessions, series = open_store(data, db)
@@ -40,18 +46,20 @@ def run_ingest(inbox: Path, data: Path | None, db: str | None,
             task = bar.add_task("ingest", total=None)
             summary = ingest_inbox(inbox, sessions, series, dest, on_file=lambda path, outcome: bar.advance(task),
                                    on_scan=lambda n: bar.update(task, total=n),
-                                   keymap=KeyMap(settings.characteristics), workers=workers)
+                                   keymap=KeyMap(settings.characteristics), workers=workers,
+                                   settle_s=settings.settle_s if settle_s is None else settle_s,
+                                   copy_links=settings.symlinks == "copy")
     engine.dispose()
     return summary
 
 
 def run_nightly(inbox: Path, data: Path | None, db: str | None,
                 progress: Callable[[], Progress] | None = None, dask: str | None = None,
-                on_summary: Callable[[object], None] = lambda summary: None) -> int:
+                on_summary: Callable[[object], None] = lambda summary: None, settle_s: float | None = None) -> int:
     """Ingest, then the later stages (compute on the Dask cluster ``dask`` if given), each stage's
     summary handed to ``on_summary`` when it ends; exit 3 if any file was quarantined, else 4 if
     any prediction failed."""
-    summary = run_ingest(inbox, data, db, progress)
+    summary = run_ingest(inbox, data, db, progress, settle_s=settle_s)
     on_summary(summary)
     computed = run_compute(data, db, NIGHTLY_MODEL, progress=progress, dask=dask)
     on_summary(computed)

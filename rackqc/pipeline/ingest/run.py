@@ -37,15 +37,15 @@ from sqlalchemy.orm import Session, sessionmaker
 from rackqc.db import models
 from rackqc.db.series import SeriesStore, run_key
 from rackqc.domain.errors import ReadError
-from rackqc.domain.product import read_product
+from rackqc.domain.product import Product
+from rackqc.domain.records import BenchRun, CmmReport
 from rackqc.pipeline.faults import storage_fault
 from rackqc.pipeline.ingest import write as store
-from rackqc.pipeline.ingest.bench_csv import read_bench_csv
-from rackqc.pipeline.ingest.bench_tdms import read_bench_tdms
-from rackqc.pipeline.ingest.calypso import read_calypso
-from rackqc.pipeline.ingest.dfq import read_dfq
-from rackqc.pipeline.ingest.filing import Destinations, destination, move, settle_waiting
-from rackqc.pipeline.ingest.inbox import InboxItem, scan, sha256_of
+from rackqc.pipeline.ingest.filing import ERROR_SUFFIX, Destinations, destination, move, settle_waiting
+from rackqc.pipeline.ingest.inbox import (InboxItem, changed_since_seen, entries, fingerprint, materialise_links, refusal, scan, settled,
+                                          sha256_of)
+from rackqc.pipeline.ingest.readers import registry
+from rackqc.pipeline.ingest.safety import inbox_lock, refuse_store_inside
 from rackqc.pipeline.parallel import process_pool, windowed_map
 
 __all__ = ["BATCH", "Destinations", "EXIT_QUARANTINED", "IngestSummary", "ingest_inbox"]
@@ -74,7 +74,7 @@ class IngestSummary:
     counts: Counter = field(default_factory=Counter)
     errors: list[tuple[str, str]] = field(default_factory=list)   # (file, message)
     waiting: list[str] = field(default_factory=list)
-
+    settling: list[str] = field(default_factory=list)   # files changed within the settle time: the next run
     @property
     def exit_code(self) -> int:
         return EXIT_QUARANTINED if self.counts[QUARANTINED] else 0
@@ -93,23 +93,42 @@ class _Prepared:
 
 def ingest_inbox(inbox: Path, sessions: sessionmaker[Session], series: SeriesStore, dest: Destinations,
                  on_file: Callable[[Path, str], None] | None = None, keymap=None,
-                 on_scan: Callable[[int], None] | None = None, workers: int | None = None) -> IngestSummary:
+                 on_scan: Callable[[int], None] | None = None, workers: int | None = None,
+                 settle_s: float = 0.0, copy_links: bool = False) -> IngestSummary:
     """Ingest every file below ``inbox``; ``on_scan(n_files)`` then ``on_file(path, outcome)`` report progress.
 
     Reading and writing samples, the CPU-bound part, runs in ``workers`` processes
     (default: one per core); the main process alone talks to the database and
-    commits the files one by one, in inbox order.
+    commits the files one by one, in inbox order. ``settle_s``: a file changed less
+    than this many seconds ago is left for the next run (still being written).
+    ``copy_links``: a link to a file is replaced by its bytes (else refused unread).
+    Raises :class:`~rackqc.pipeline.faults.InboxRefused` if the store lies inside the
+    inbox or another ingester holds the inbox.
     """
     inbox = Path(inbox)
+    refuse_store_inside(inbox, [series.root, dest.archive, dest.quarantine, *_database_files(sessions)])
+    with inbox_lock(inbox):
+        return _ingest_locked(inbox, sessions, series, dest, on_file, keymap, on_scan, workers, settle_s, copy_links)
+
+
+def _ingest_locked(inbox, sessions, series, dest, on_file, keymap, on_scan, workers, settle_s,
+                   copy_links) -> IngestSummary:
     series.remove_stale_temporaries()          # what writers killed mid-file left
+    if copy_links:
+        materialise_links(inbox)
     items, waiting = scan(inbox)
+    items, settling = settled(items, settle_s)
     if on_scan:
         on_scan(len(items))
-    summary = IngestSummary()
-    shas = [sha256_of(item.path) for item in items]
-    done = _already_ingested(sessions, shas)
+    hashed = []
+    for item in items:
+        sha = fingerprint(item.path)
+        # Written to while it was hashed: still arriving, the next run takes it.
+        settling.append(item) if changed_since_seen(item) else hashed.append((item, sha))
+    summary = IngestSummary(settling=[str(item.path) for item in settling])
+    done = _already_ingested(sessions, [sha for _, sha in hashed])
     todo = []
-    for item, sha in zip(items, shas):
+    for item, sha in hashed:
         if sha in done:
             move(item, inbox, dest.archive)            # finishes a run killed after its commit
             _report(summary, item, SKIPPED, None, on_file)
@@ -123,6 +142,14 @@ def ingest_inbox(inbox: Path, sessions: sessionmaker[Session], series: SeriesSto
                 _report(summary, item, outcome, error, on_file)
     summary.waiting = [str(p) for p in settle_waiting(waiting, inbox, dest)]
     return summary
+
+
+def _database_files(sessions) -> list[Path]:
+    """The SQLite file (and its -wal, -shm) the sessions write; none for a server database."""
+    url = sessions.kw["bind"].url
+    if url.get_backend_name() != "sqlite" or not url.database or url.database == ":memory:":
+        return []
+    return [Path(url.database + suffix) for suffix in ("", "-wal", "-shm")]
 
 
 def _ingest_batch(batch: list, inbox: Path, sessions, series: SeriesStore, dest: Destinations) -> list:
@@ -145,7 +172,7 @@ def _ingest_batch(batch: list, inbox: Path, sessions, series: SeriesStore, dest:
     for item, outcome, error, target in decided:
         move(item, inbox, dest.quarantine if outcome == QUARANTINED else dest.archive, target)
         if outcome == QUARANTINED:
-            target.with_name(target.name + ".error.txt").write_text(error + "\n", encoding="utf-8")
+            target.with_name(target.name + ERROR_SUFFIX).write_text(error + "\n", encoding="utf-8")
     return [(item, outcome, error) for item, outcome, error, _ in decided]
 
 
@@ -154,11 +181,14 @@ def _prepare(job: tuple[InboxItem, str], series_root: Path, keymap) -> _Prepared
     item, sha = job
     prepared = _Prepared(started=datetime.now())
     try:
+        if item.refused is not None:
+            raise ReadError(item.path, "file", f"'{item.path.name}' {item.refused}; it was not read",
+                            "a regular file (links are copied in only with symlinks = \"copy\" in rackqc.toml)")
         if item.kind is None:
             raise ReadError(item.path, "file name", f"no reader for '{item.path.name}'",
-                            "a .dfq, *_chr.txt, .tdms, .csv or <product>.toml file")
+                            f"a file a reader claims: {registry().expected()}")
         record = _read(item, keymap)
-        if item.kind in ("bench_csv", "bench_tdms"):
+        if isinstance(record, BenchRun):
             prepared.series_path = _write_samples(SeriesStore(series_root), record, sha, durable=False)
             prepared.bench = store.bench_values(record)
             # The samples are stored: the database writer needs the header only, and sending the
@@ -210,17 +240,20 @@ def _store(item: InboxItem, sha: str, prepared: _Prepared, archived: Path, sessi
 def _store_record(conn: Connection, item: InboxItem, prepared: _Prepared, log_id: int, series: SeriesStore,
                   sha: str) -> None:
     record = prepared.record
-    if item.kind == "product":
+    if isinstance(record, Product):
         store.store_product(conn, record, log_id)
-    elif item.kind in ("dfq", "calypso"):
+    elif isinstance(record, CmmReport):
         store.store_cmm(conn, record, log_id, str(item.path))
-    else:
+    elif isinstance(record, BenchRun):
         store.pair_gear_set(conn, record)
         if not series.exists(prepared.series_path):
             # Another ingester quarantined the same content and removed the samples (we hold the lock
             # now); the worker kept no samples, so the file (still in the inbox) is read again.
             _write_samples(series, _read(item, keymap=None), sha, durable=True)
         store.store_bench(conn, prepared.bench, log_id, prepared.series_path)
+    else:
+        raise ReadError(item.path, f"reader '{item.kind}'", f"returned a {type(record).__name__}",
+                        "a Product, CmmReport or BenchRun (rackqc.pipeline.ingest.readers)")
 
 
 def _quarantine(item: InboxItem, sha: str, prepared: _Prepared, message: str, target: Path, sessions,
@@ -238,11 +271,7 @@ def _quarantine(item: InboxItem, sha: str, prepared: _Prepared, message: str, ta
 
 
 def _read(item: InboxItem, keymap):
-    if item.kind in ("dfq", "calypso"):
-        reader = read_dfq if item.kind == "dfq" else read_calypso
-        return reader(item.path, keymap=keymap)
-    readers = {"product": read_product, "bench_csv": read_bench_csv, "bench_tdms": read_bench_tdms}
-    return readers[item.kind](item.path)
+    return registry().by_kind(item.kind).read(item.path, keymap=keymap)
 
 
 def _message(path: Path, exc: Exception) -> str:
@@ -272,7 +301,7 @@ def _log_row(conn: Connection, item: InboxItem, sha: str, started: datetime, sta
     known = conn.execute(_LOG_BY_SHA, {"sha": sha}).first()
     if known is not None and known.status == INGESTED:
         return None
-    values = dict(file_name=item.path.name, size_bytes=item.path.stat().st_size, kind=item.kind, status=status,
+    values = dict(file_name=item.path.name, size_bytes=item.path.lstat().st_size, kind=item.kind, status=status,
                   error=error, stored_as=str(stored_as), started_at=started, finished_at=datetime.now())
     if known is None:
         return conn.scalar(_LOG_INSERT, {"sha256": sha, **values})
@@ -331,7 +360,7 @@ def remove_uncommitted_samples(inbox: Path, sessions, series_root: Path) -> list
     files still in the inbox say which samples were this run's; those a committed bench run
     names stay. Reading the store works on a full disk and on a read-only database.
     """
-    prefixes = {sha256_of(p)[:12] for p in Path(inbox).rglob("*") if p.is_file()}
+    prefixes = {sha256_of(p)[:12] for p in entries(Path(inbox)) if refusal(p) is None}
     with sessions() as session:
         committed = set(session.scalars(select(models.BenchRun.series_path)))
     removed = []
