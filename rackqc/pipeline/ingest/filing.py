@@ -37,8 +37,14 @@ def destination(path: Path, inbox: Path, folder: Path, sha: str) -> Path:
     target = folder / path.relative_to(inbox)
     target = target.with_name(short_name(target.name))
     if os.path.lexists(target) and fingerprint(target) != sha:
-        target = target.with_name(f"{target.stem}.{sha[:8]}{target.suffix}")
+        target = target.with_name(tagged(target.name, sha[:8]))
     return target
+
+
+def tagged(name: str, tag: str) -> str:
+    """``name`` with ``.tag`` before its reader's ending: another file's name taken, ours keeps its reader."""
+    ending = _ending(name)
+    return f"{name[: len(name) - len(ending)]}.{tag}{ending}"
 
 
 def short_name(name: str) -> str:
@@ -96,7 +102,7 @@ def _place(path: Path, goal: Path) -> Path:
         if fingerprint(goal) == sha:
             os.unlink(path)
             return goal
-        return _place(path, goal.with_name(f"{goal.stem}.{sha[:8]}{goal.suffix}"))
+        return _place(path, goal.with_name(tagged(goal.name, sha[:8])))
     except OSError as exc:
         if exc.errno not in (errno.EXDEV, errno.EPERM, errno.EOPNOTSUPP, errno.EMLINK):
             raise
