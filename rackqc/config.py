@@ -21,7 +21,18 @@ DEFAULT_DATA_DIR = "rackqc-data"
 DEFAULT_SETTLE_S = 5.0
 #: What the ingester does with a symbolic link in the inbox: refuse it unread, or copy its bytes in.
 SYMLINK_POLICIES = ("refuse", "copy")
-_KEYS = ("data_dir", "db", "characteristics", "settle_s", "symlinks")
+#: Unit spellings the bench readers accept, per canonical unit code (rackqc.domain.channels): pint
+#: knows any unit of the right dimension (inch, furlong), so an allow-list keeps a file in a unit
+#: no plant bench writes from being converted silently. ``[units]`` in rackqc.toml adds spellings.
+DEFAULT_UNITS: dict[str, tuple[str, ...]] = {
+    "s": ("s", "ms"),
+    "mm": ("mm", "m"),
+    "deg": ("deg", "°", "rad", "arcmin", "mrad"),
+    "um": ("um", "µm", "μm", "mm"),      # the micro sign and the Greek mu look alike
+    "N": ("N", "kN"),
+    "N*m": ("N*m", "Nm", "N·m"),
+}
+_KEYS = ("data_dir", "db", "characteristics", "settle_s", "symlinks", "units")
 
 
 @dataclass(frozen=True)
@@ -34,6 +45,8 @@ class Settings:
     settle_s: float = DEFAULT_SETTLE_S
     #: ``refuse`` (default) or ``copy``: what a symbolic link in the inbox becomes (``symlinks``).
     symlinks: str = "refuse"
+    #: Canonical unit code -> the spellings a bench file may declare (:data:`DEFAULT_UNITS` and ``[units]``).
+    units: dict[str, tuple[str, ...]] = field(default_factory=lambda: dict(DEFAULT_UNITS))
 
     @property
     def series_root(self) -> Path:
@@ -65,7 +78,8 @@ class Settings:
         settle = os.environ.get("RACKQC_SETTLE_S") or file.get("settle_s", DEFAULT_SETTLE_S)
         return cls(data_dir=resolved, db_url=db, characteristics=dict(file.get("characteristics", {})),
                    settle_s=_settle_s(settle, config_file), symlinks=_symlinks(file.get("symlinks", "refuse"),
-                                                                              config_file))
+                                                                              config_file),
+                   units=_units(file.get("units", {}), config_file))
 
 
 def _settle_s(value, source: Path) -> float:
@@ -76,6 +90,16 @@ def _settle_s(value, source: Path) -> float:
     if not seconds >= 0:
         raise ValueError(f"{source} or RACKQC_SETTLE_S: settle_s {value!r} (expected seconds, a number >= 0)")
     return seconds
+
+
+def _units(extra, source: Path) -> dict[str, tuple[str, ...]]:
+    """The default allow-list with the spellings of ``[units]`` added (``mm = ["in"]``)."""
+    if not isinstance(extra, dict) or not all(
+            key in DEFAULT_UNITS and isinstance(v, list) and all(isinstance(u, str) for u in v)
+            for key, v in extra.items()):
+        raise ValueError(f"{source}: [units] {extra!r} (expected a list of unit spellings per canonical unit, "
+                         f"e.g. mm = [\"in\"]; canonical units: {', '.join(DEFAULT_UNITS)})")
+    return {unit: spellings + tuple(extra.get(unit, ())) for unit, spellings in DEFAULT_UNITS.items()}
 
 
 def _symlinks(value, source: Path) -> str:

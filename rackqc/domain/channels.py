@@ -37,7 +37,10 @@ class Channel:
     field of :class:`rackqc.physics.prediction.Prediction` that predicts it;
     rms_column: its model-error column of the ``predictions`` table.
     resolution: the step values are rounded to for display and export, in
-    the canonical unit (about a tenth of a bench's sensor noise).
+    the canonical unit (about a tenth of a bench's sensor noise). bench_range:
+    the largest magnitude an end-of-line bench records, in the canonical unit
+    (its sensor's range, with margin): beyond it a file is in another unit than
+    it says (an inch stroke labelled mm), not out of tolerance.
     """
 
     name: str
@@ -50,6 +53,7 @@ class Channel:
     prediction: str | None = None
     rms_column: str | None = None
     resolution: float = 1e-3
+    bench_range: float | None = None
 
     def axis_title(self) -> str:
         """'yoke travel (µm)'."""
@@ -63,16 +67,18 @@ class Channel:
 #: Every channel, in the order a bench file lists them.
 CHANNELS: dict[str, Channel] = {c.name: c for c in (
     Channel("time", "time", "s", "s", "time", None, resolution=1e-3),
-    Channel("rack_position", "position", "mm", "mm", "rack position", "Rack position", resolution=1e-3),
-    Channel("pinion_angle", "angle", "deg", "deg", "pinion angle", "Pinion angle", free_zero=True, resolution=1e-3),
+    Channel("rack_position", "position", "mm", "mm", "rack position", "Rack position", resolution=1e-3,
+            bench_range=500.0),
+    Channel("pinion_angle", "angle", "deg", "deg", "pinion angle", "Pinion angle", free_zero=True, resolution=1e-3,
+            bench_range=36_000.0),
     Channel("rack_roll", "roll", "deg", "deg", "rack roll", "Rack roll", free_zero=True,
-            prediction="rack_roll_deg", rms_column="roll_rms_deg", resolution=1e-5),
+            prediction="rack_roll_deg", rms_column="roll_rms_deg", resolution=1e-5, bench_range=10.0),
     Channel("yoke_position", "yoke", "um", "µm", "yoke travel", "Yoke position", free_zero=True,
-            prediction="yoke_position_um", rms_column="yoke_rms_um", resolution=0.01),
+            prediction="yoke_position_um", rms_column="yoke_rms_um", resolution=0.01, bench_range=10_000.0),
     Channel("rack_force", "force", "N", "N", "rack force", "Rack force",
-            prediction="rack_force_N", rms_column="force_rms_N", resolution=0.01),
+            prediction="rack_force_N", rms_column="force_rms_N", resolution=0.01, bench_range=50_000.0),
     Channel("pinion_torque", "torque", "N*m", "N·m", "pinion torque", "Pinion torque",
-            prediction="pinion_torque_Nm", rms_column="torque_rms_Nm", resolution=1e-4),
+            prediction="pinion_torque_Nm", rms_column="torque_rms_Nm", resolution=1e-4, bench_range=500.0),
 )}
 
 #: The channels a model predicts, in the table's order.

@@ -10,9 +10,18 @@ a rack out of its limits is a real measurement and is stored.
 
 from __future__ import annotations
 
+from datetime import datetime, timedelta
+
 import numpy as np
 
 MAX_MAGNITUDE = 1e9
+
+#: No plant file of rackqc's was measured before this; an earlier date is a reset clock.
+EARLIEST_MEASUREMENT = datetime(2000, 1, 1)
+#: How far ahead of this computer's clock a station's clock may run (time zones, drift).
+CLOCK_AHEAD = timedelta(days=2)
+#: A bench's sample rate may differ this much (relative) from what its header says.
+RATE_TOLERANCE = 0.02
 
 
 def first_implausible(values, allow_nan: bool = False) -> int | None:
@@ -35,3 +44,18 @@ def implausible(value: float, unit: str, what: str = "value") -> tuple[str, str]
         return f"{what} {value} is not a finite number", "a finite number"
     return (f"{what} {value:g} {unit} is beyond ±{MAX_MAGNITUDE:g} {unit}",
             f"a plausible measurement, |value| ≤ {MAX_MAGNITUDE:g} {unit}")
+
+
+def implausible_time(when: datetime, now: datetime | None = None) -> tuple[str, str] | None:
+    """``(problem, expected)`` of a ReadError if ``when`` (naive, plant time) is outside the sane window.
+
+    A station clock of 9999-12-31 or 1970-01-01 is a reset or unset clock, not a
+    measurement: stored, it became the dashboard's default night and overflowed its
+    date arithmetic (issue 16, item 6).
+    """
+    latest = (now or datetime.now()) + CLOCK_AHEAD
+    if EARLIEST_MEASUREMENT <= when <= latest:
+        return None
+    return (f"time {when.isoformat(sep=' ')} is outside the sane window",
+            f"a time from {EARLIEST_MEASUREMENT:%Y-%m-%d} to {latest:%Y-%m-%d} (this computer's clock "
+            f"+ {CLOCK_AHEAD.days} days): check the station's clock")

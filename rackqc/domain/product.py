@@ -65,6 +65,12 @@ class Limits(_Section):
     roll_pp_max_deg: float = Field(gt=0, le=MAX_MAGNITUDE)
     iso1328_grade_max: int = Field(ge=1, le=11)
 
+    @field_validator("rack_force_N", "pinion_torque_Nm", mode="before")
+    @classmethod
+    def _band_as_tuple(cls, band):
+        # TOML and JSON have arrays, not tuples; strict validation of a file would refuse the list.
+        return tuple(band) if isinstance(band, list) else band
+
     @field_validator("rack_force_N", "pinion_torque_Nm")
     @classmethod
     def _band_ordered(cls, band: tuple[float, float]) -> tuple[float, float]:
@@ -112,7 +118,8 @@ def parse_product(text: str, source: str = "<string>") -> Product:
         raise ReadError(source, f"line {found.group(1)}" if found else "TOML", str(exc),
                         "a valid TOML document") from exc
     try:
-        return Product.model_validate(raw)
+        # Strict: a file saying teeth = true or "2.0" is wrong, not 1 tooth or 2 mm (issue 16, item 6).
+        return Product.model_validate(raw, strict=True)
     except ValidationError as exc:
         err = exc.errors()[0]
         key = ".".join(str(p) for p in err["loc"])

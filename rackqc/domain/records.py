@@ -117,3 +117,6 @@ class CmmReport:
     values: pd.DataFrame
     source: str = ""
     part_description: str | None = None
+    #: What the reader left out or doubted without refusing the file (an unknown characteristic):
+    #: each names the file and line; the ingest log and the run's summary keep them.
+    warnings: tuple[str, ...] = ()

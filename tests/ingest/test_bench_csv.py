@@ -377,7 +377,12 @@ def test_huge_values_are_a_corrupt_file_not_a_measurement(tmp_path):
         read_bench_csv(write(tmp_path, lines))
 
 
-def test_values_up_to_the_bound_pass(tmp_path):
-    lines = edit_cell(lines_of(RACK_DEG), 100, 5, "1e9")
+def test_values_up_to_the_bench_range_pass_and_beyond_it_are_another_unit(tmp_path):
+    # Issue 16, item 6: a value no bench measures means the column's unit is not the one it says.
+    lines = edit_cell(lines_of(RACK_DEG), 100, 5, "50000")
     data = read_bench_csv(write(tmp_path, lines)).data
-    assert data["rack_force"][100 - FIRST_DATA_LINE] == 1e9
+    assert data["rack_force"][100 - FIRST_DATA_LINE] == 50_000
+    lines = edit_cell(lines_of(RACK_DEG), 100, 5, "50001")
+    with pytest.raises(ReadError, match=r"line 100, column 'rack_force': 50001 N \(declared in N\) is beyond what a "
+                                        r"bench measures \(expected \|rack force\| ≤ 50000 N"):
+        read_bench_csv(write(tmp_path, lines))

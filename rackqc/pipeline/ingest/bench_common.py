@@ -16,7 +16,9 @@ from pathlib import Path
 import numpy as np
 
 from rackqc.domain.errors import ReadError
-from rackqc.domain.limits import first_implausible, implausible
+from rackqc.config import Settings
+from rackqc.domain.channels import CHANNELS
+from rackqc.domain.limits import RATE_TOLERANCE, first_implausible, implausible, implausible_time
 from rackqc.domain.records import BENCH_TESTS, CHANNEL_UNITS, BenchMeta, BenchRun
 from rackqc.pipeline.ingest.strokes import channel_location, sample_location, split_strokes, unwrap_pinion_angle
 from rackqc.pipeline.ingest.units import to_canonical
@@ -84,6 +86,9 @@ def parse_meta(header: Mapping[str, object], path: str | Path,
         raise ReadError(path, where("start_time"),
                         f"start_time '{text['start_time']}' is not an ISO 8601 time",
                         "e.g. 2026-11-30T09:00:00") from None
+    insane = implausible_time(start_time)
+    if insane:
+        raise ReadError(path, where("start_time"), *insane)
     rate = None
     if "sample_rate_hz" in text:
         rate = _positive(text["sample_rate_hz"], path, where("sample_rate_hz"),
@@ -141,12 +146,15 @@ def finish_run(meta: BenchMeta, extra: dict[str, str], values: Mapping[str, np.n
         raise ReadError(path, where, f"the data end after {n} sample(s)",
                         f"at least {MIN_SAMPLES} samples")
     data = {}
+    allowed = Settings.load().units        # the allow-list of rackqc.toml, read where the file is read
     for channel in CHANNEL_UNITS:   # canonical column order
         if channel in values:
             data[channel] = to_canonical(values[channel], units[channel], channel, path,
-                                         where=channel_location(names[channel], line_offset))
+                                         where=channel_location(names[channel], line_offset), allowed=allowed)
             _check_plausible(data[channel], path, line_offset, names[channel], CHANNEL_UNITS[channel])
+            _check_bench_range(data[channel], path, line_offset, names[channel], channel, units[channel])
     _check_increasing(data["time"], path, line_offset, names["time"])
+    _check_rate(data["time"], meta.sample_rate_hz, path, line_offset, names["time"])
     if "pinion_angle" in data:
         data["pinion_angle"] = unwrap_pinion_angle(data["pinion_angle"])
     stroke, direction = split_strokes(data["rack_position"], path, line_offset,
@@ -169,6 +177,30 @@ def _check_plausible(values: np.ndarray, path, line_offset, channel: str, unit: 
     i = first_implausible(values)
     if i is not None:
         raise ReadError(path, sample_location(i, line_offset, channel), *implausible(values[i], unit))
+
+
+def _check_bench_range(values: np.ndarray, path, line_offset, name: str, channel: str, unit: str) -> None:
+    """A value beyond the bench's range: the file's unit is not the one it says (inch as mm, m as mm...)."""
+    limit = CHANNELS[channel].bench_range
+    if limit is None or values.size == 0:
+        return
+    i = int(np.argmax(np.abs(values)))
+    if abs(values[i]) > limit:
+        symbol = CHANNELS[channel].symbol
+        raise ReadError(path, sample_location(i, line_offset, name),
+                        f"{values[i]:g} {symbol} (declared in {unit}) is beyond what a bench measures",
+                        f"|{CHANNELS[channel].label}| ≤ {limit:g} {symbol}: is the column's unit right?")
+
+
+def _check_rate(time: np.ndarray, rate_hz: float | None, path, line_offset, name: str) -> None:
+    """The header's sample rate against the time column's: time in ms labelled s differ by 1000."""
+    if rate_hz is None:
+        return
+    measured_hz = 1.0 / float(np.median(np.diff(time)))
+    if abs(measured_hz - rate_hz) > RATE_TOLERANCE * rate_hz:
+        raise ReadError(path, channel_location(name, line_offset),
+                        f"the samples are {measured_hz:.6g} Hz apart, the header says sample_rate_hz {rate_hz:g}",
+                        f"a time column in s at the header's rate (±{RATE_TOLERANCE:.0%})")
 
 
 def _check_increasing(time: np.ndarray, path, line_offset, channel: str) -> None:

@@ -433,7 +433,7 @@ def read_dfq(path: str | Path, keymap: KeyMap | None = None) -> CmmReport:
     """
     with _gc_paused():
         doc = parse_dfq(path)
-        chars = _rack_characteristics(doc, keymap or DEFAULT_KEYMAP)
+        chars, unmapped = _rack_characteristics(doc, keymap or DEFAULT_KEYMAP)
         product = doc.get("K1001", 1)
         if not product:
             raise ReadError(doc.path, "header", "K1001/1 (product id) missing",
@@ -445,12 +445,18 @@ def read_dfq(path: str | Path, keymap: KeyMap | None = None) -> CmmReport:
         for part in doc.parts:
             _add_part(columns, part, chars, product, doc.path)
         values = cmm_frame(columns, doc.path)
-    return CmmReport(values=values, source=doc.path, part_description=doc.get("K1002", 1))
+    warnings = tuple(f"{doc.path}: {where}: characteristic {name!r} maps to no contract key and was left out "
+                     f"(expected a contract key such as HELIX_L_07, or a [characteristics] pattern in rackqc.toml)"
+                     for where, name in unmapped)
+    return CmmReport(values=values, source=doc.path, part_description=doc.get("K1002", 1), warnings=warnings)
 
 
-def _rack_characteristics(doc: DfqDocument, keymap: KeyMap) -> list[_RackCharacteristic]:
+def _rack_characteristics(doc: DfqDocument, keymap: KeyMap
+                          ) -> tuple[list[_RackCharacteristic], list[tuple[str, str]]]:
+    """The characteristics that map to contract keys, and ``(where, name)`` of those that map to none."""
     chars = []
     unmapped = []
+    unmapped_at: list[tuple[int, str]] = []
     seen: dict[str, int] = {}
     for index in range(1, doc.n_characteristics + 1):
         name = doc.get("K2002", index)
@@ -462,6 +468,7 @@ def _rack_characteristics(doc: DfqDocument, keymap: KeyMap) -> list[_RackCharact
             raise ReadError(doc.path, _where(doc, "K2002", index), str(exc), KEYMAP_EXPECTED) from None
         if resolved is None:
             unmapped.append(name)
+            unmapped_at.append((index, name))
             continue
         key, kind, space = resolved
         if key in seen:
@@ -478,7 +485,7 @@ def _rack_characteristics(doc: DfqDocument, keymap: KeyMap) -> list[_RackCharact
         ))
     if not chars:
         raise no_rack_characteristics(doc.path, "header (K2002)", unmapped)
-    return chars
+    return chars, [(_where(doc, "K2002", i), name) for i, name in unmapped_at]
 
 
 def _where(doc: DfqDocument, code: str, index: int) -> str:

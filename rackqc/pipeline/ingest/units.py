@@ -8,12 +8,14 @@ a channel is one numpy multiplication.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
 import pint
 
+from rackqc.config import DEFAULT_UNITS
 from rackqc.domain.errors import ReadError
 from rackqc.domain.records import CHANNEL_UNITS
 
@@ -61,7 +63,7 @@ def factor(unit: str, canonical_unit: str) -> float:
 
 
 def to_canonical(values, unit: str, channel: str, path: str | Path,
-                 where: str | None = None) -> np.ndarray:
+                 where: str | None = None, allowed: Mapping[str, tuple[str, ...]] | None = None) -> np.ndarray:
     """Return ``values`` (declared in ``unit``) in the canonical unit of ``channel``.
 
     Parameters
@@ -75,6 +77,9 @@ def to_canonical(values, unit: str, channel: str, path: str | Path,
         The file, for the error message.
     where : str, optional
         Place in the file for the error message; default ``column '<channel>'``.
+    allowed : mapping, optional
+        Canonical unit code -> spellings accepted (rackqc.config.Settings.units); default
+        :data:`rackqc.config.DEFAULT_UNITS`. A unit of the right dimension outside it is refused.
 
     Returns
     -------
@@ -87,6 +92,10 @@ def to_canonical(values, unit: str, channel: str, path: str | Path,
     except ValueError as exc:
         raise ReadError(path, where or f"column '{channel}'", str(exc),
                         f"a {_quantity(canonical_unit)} unit: {_EXAMPLES[channel]}") from None
+    spellings = (allowed or DEFAULT_UNITS)[canonical_unit]
+    if unit.strip() not in spellings:      # the right dimension, but no bench writes it: inch, furlong
+        raise ReadError(path, where or f"column '{channel}'", f"unit '{unit}' is not in the allow-list",
+                        f"one of {', '.join(spellings)} (more under [units] in rackqc.toml)")
     values = np.asarray(values, dtype=np.float64)
     if f == 1.0:
         return values
