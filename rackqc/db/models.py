@@ -65,6 +65,7 @@ class IngestLog(Base):
     status: Mapped[str] = mapped_column(String(16), index=True)   # ingested | quarantined
     error: Mapped[str | None] = mapped_column(Text)
     stored_as: Mapped[str | None] = mapped_column(String(1024))   # archive or quarantine path
+    warnings: Mapped[str | None] = mapped_column(Text)            # one line each: doubted, not refused
     started_at: Mapped[datetime]
     finished_at: Mapped[datetime]
 
@@ -74,6 +75,20 @@ class Product(Base):
 
     id: Mapped[str] = mapped_column(String(64), primary_key=True)
     design: Mapped[dict] = mapped_column(JSON)                    # the validated TOML, as a dict
+    ingest_id: Mapped[int] = mapped_column(ForeignKey("ingest_log.id"))
+    revision: Mapped[int] = mapped_column(Integer, server_default="1")   # its newest ProductRevision
+
+
+class ProductRevision(Base):
+    """Every design a product had: a file with a known id and another design is a new revision."""
+
+    __tablename__ = "product_revisions"
+    __table_args__ = (UniqueConstraint("product_id", "revision"),)
+
+    id: Mapped[int] = mapped_column(primary_key=True)
+    product_id: Mapped[str] = mapped_column(String(64))
+    revision: Mapped[int] = mapped_column(Integer)
+    design: Mapped[dict] = mapped_column(JSON)
     ingest_id: Mapped[int] = mapped_column(ForeignKey("ingest_log.id"))
 
 

@@ -247,3 +247,109 @@ def test_markup_in_a_file_is_printed_as_text_and_the_night_goes_on(tmp_path, com
                            f"(expected rack_drive or pinion_drive)"]          # the brackets kept, as text
     if command == "nightly":                                 # compute and quality still ran that night
         assert "compute: 4 gear sets" in result.output and "quality: 4 CMM reports" in result.output
+
+
+# --- 6: silently wrong data ---------------------------------------------------------------------
+
+CMM = sorted((DATA / "cmm").iterdir())
+
+
+@pytest.mark.parametrize("name, expected", [
+    ("inch_stroke.csv", "line 10, column 'rack_position': unit 'in' is not in the allow-list"),
+    ("furlong_stroke.csv", "unit 'furlong' is not in the allow-list"),
+    ("metres_as_mm.csv", "column 'rack_position': the rack travels 0.1499 mm, product RP7-M20's toothed length is 174.8 mm"),
+    ("clock_9999.csv", "line 8: time 9999-12-31 23:59:59 is outside the sane window"),
+    ("teeth_true.toml", "key 'pinion.teeth': Input should be a valid integer, found True"),
+])
+def test_wrong_data_is_quarantined_with_what_was_expected(tmp_path, db_url, name, expected):
+    box = inbox_with(tmp_path, HOSTILE / name)
+    summary = run_ingest(box, tmp_path / "data", db_url)
+    (_, message), = summary.errors
+    assert expected in message
+    assert row_counts(db_url)["bench_runs"] == 0 and row_counts(db_url)["products"] == 1
+
+
+def test_an_allowed_unit_can_be_added_in_the_configuration(tmp_path, db_url, monkeypatch):
+    (tmp_path / "rackqc.toml").write_text('[units]\nmm = ["in"]\n')
+    monkeypatch.setenv("RACKQC_CONFIG", str(tmp_path / "rackqc.toml"))
+    box = inbox_with(tmp_path, HOSTILE / "inch_stroke.csv")
+    (_, message), = run_ingest(box, tmp_path / "data", db_url).errors
+    # Allowed now, the inch stroke is 1905 mm: beyond any bench (and any rack of the product).
+    assert "1905 mm (declared in in) is beyond what a bench measures" in message
+
+
+def test_an_unknown_characteristic_is_a_warning_in_the_summary_and_the_log(tmp_path, db_url):
+    box = inbox_with(tmp_path, HOSTILE / "unknown_key.dfq")
+    summary = run_ingest(box, tmp_path / "data", db_url)
+    assert summary.exit_code == 0
+    warning, = summary.warnings
+    assert "line 993, K2002/174: characteristic 'Raumtemperatur' maps to no contract key" in warning
+    assert log_rows(db_url)[-1].error is None
+    engine = create_engine(db_url)
+    with Session(engine) as s:
+        assert s.scalar(select(models.IngestLog.warnings).where(models.IngestLog.kind == "dfq")) == warning
+    engine.dispose()
+
+
+def test_a_product_file_with_a_known_id_is_a_new_revision_with_history(tmp_path, db_url):
+    box = inbox_with(tmp_path)
+    data = tmp_path / "data"
+    run_ingest(box, data, db_url)
+    shutil.copy(HOSTILE / "RP7-M20_revised.toml", box / "RP7-M20.toml")
+    summary = run_ingest(box, data, db_url)
+    assert summary.exit_code == 0
+    warning, = summary.warnings
+    assert "product RP7-M20: revision 2 replaces revision 1 (pinion.teeth 7 -> 9)" in warning
+    engine = create_engine(db_url)
+    with Session(engine) as s:
+        current = s.get(models.Product, "RP7-M20")
+        history = s.execute(select(models.ProductRevision.revision, models.ProductRevision.design)
+                            .order_by(models.ProductRevision.revision)).all()
+        assert current.revision == 2 and current.design["pinion"]["teeth"] == 9
+        assert [(r, d["pinion"]["teeth"]) for r, d in history] == [(1, 7), (2, 9)]
+    engine.dispose()
+    # The first design again, in a file of its own (the very same bytes would be skipped as ingested):
+    # revision 3, not a return to revision 1.
+    (box / "RP7-M20.toml").write_text(PRODUCT.read_text() + "# reverted\n")
+    run_ingest(box, data, db_url)
+    assert row_counts(db_url)["products"] == 1
+    engine = create_engine(db_url)
+    with Session(engine) as s:
+        assert s.get(models.Product, "RP7-M20").revision == 3
+    engine.dispose()
+
+
+def test_a_gear_set_of_another_product_than_its_rack_is_refused(tmp_path, db_url):
+    box = inbox_with(tmp_path, HOSTILE / "RP9-M20.toml", *CMM, HOSTILE / "wrong_product.csv")
+    summary = run_ingest(box, tmp_path / "data", db_url)
+    (path, message), = summary.errors
+    assert Path(path).name == "wrong_product.csv"
+    assert "gear set GS26-00001 is product RP9-M20, its rack RK26-00001 was measured as product RP7-M20" in message
+
+
+def test_the_same_measurement_with_other_line_ends_is_a_duplicate(tmp_path, db_url):
+    box = inbox_with(tmp_path, CMM[0])
+    data = tmp_path / "data"
+    run_ingest(box, data, db_url)
+    before = row_counts(db_url)
+    shutil.copy(HOSTILE / "lf_duplicate.dfq", box / "CMM1_20261130_a_resent.dfq")
+    summary = run_ingest(box, data, db_url)
+    assert summary.exit_code == 0 and "is a duplicate of the report from" in summary.warnings[0]
+    after = row_counts(db_url)
+    assert after["cmm_reports"] == before["cmm_reports"] and after["cmm_values"] == before["cmm_values"]
+
+
+def test_a_quarantined_file_that_later_goes_in_keeps_its_quarantine_history(tmp_path, db_url):
+    box = inbox_with(tmp_path)
+    (box / "RP7-M20.toml").unlink()
+    shutil.copy(BENCH[0], box / BENCH[0].name)            # no product file yet: quarantined
+    data = tmp_path / "data"
+    assert run_ingest(box, data, db_url).exit_code == 3
+    shutil.move(data / "quarantine" / BENCH[0].name, box / BENCH[0].name)
+    shutil.copy(PRODUCT, box / PRODUCT.name)
+    assert run_ingest(box, data, db_url).exit_code == 0
+    engine = create_engine(db_url)
+    with Session(engine) as s:
+        row = s.execute(select(models.IngestLog).where(models.IngestLog.file_name == BENCH[0].name)).scalar_one()
+    engine.dispose()
+    assert row.status == "ingested" and "quarantined until" in row.warnings and "no design file" in row.warnings

@@ -75,6 +75,7 @@ class IngestSummary:
     errors: list[tuple[str, str]] = field(default_factory=list)   # (file, message)
     waiting: list[str] = field(default_factory=list)
     settling: list[str] = field(default_factory=list)   # files changed within the settle time: the next run
+    warnings: list[str] = field(default_factory=list)   # doubted, not refused: each names its file
     @property
     def exit_code(self) -> int:
         return EXIT_QUARANTINED if self.counts[QUARANTINED] else 0
@@ -89,6 +90,8 @@ class _Prepared:
     series_path: str | None = None
     bench: dict | None = None          # a bench run's row (store.bench_values)
     error: str | None = None
+    warnings: list[str] = field(default_factory=list)   # what the store doubted (write.py), for the log
+    travel_mm: float | None = None     # a bench run's rack travel, checked against its product's
 
 
 def ingest_inbox(inbox: Path, sessions: sessionmaker[Session], series: SeriesStore, dest: Destinations,
@@ -138,7 +141,8 @@ def _ingest_locked(inbox, sessions, series, dest, on_file, keymap, on_scan, work
     with _executor(workers, len(todo)) as pool:
         results = zip(todo, windowed_map(pool, prepare, todo, WINDOW, chunksize=2))
         while batch := list(islice(results, BATCH)):
-            for item, outcome, error in _ingest_batch(batch, inbox, sessions, series, dest):
+            for item, outcome, error, warnings in _ingest_batch(batch, inbox, sessions, series, dest):
+                summary.warnings += warnings
                 _report(summary, item, outcome, error, on_file)
     summary.waiting = [str(p) for p in settle_waiting(waiting, inbox, dest)]
     return summary
@@ -168,12 +172,13 @@ def _ingest_batch(batch: list, inbox: Path, sessions, series: SeriesStore, dest:
             target = destination(item.path, inbox, dest.quarantine, sha)
             if not _quarantine(item, sha, prepared, error, target, sessions, series):
                 outcome, error, target = SKIPPED, None, archived   # another ingester stored it meanwhile
-        decided.append((item, outcome, error, target))
-    for item, outcome, error, target in decided:
+        decided.append((item, outcome, error, target, prepared))
+    for item, outcome, error, target, _ in decided:
         move(item, inbox, dest.quarantine if outcome == QUARANTINED else dest.archive, target)
         if outcome == QUARANTINED:
             target.with_name(target.name + ERROR_SUFFIX).write_text(error + "\n", encoding="utf-8")
-    return [(item, outcome, error) for item, outcome, error, _ in decided]
+    return [(item, outcome, error, prepared.warnings if outcome == INGESTED else [])
+            for item, outcome, error, _, prepared in decided]
 
 
 def _prepare(job: tuple[InboxItem, str], series_root: Path, keymap) -> _Prepared:
@@ -191,6 +196,7 @@ def _prepare(job: tuple[InboxItem, str], series_root: Path, keymap) -> _Prepared
         if isinstance(record, BenchRun):
             prepared.series_path = _write_samples(SeriesStore(series_root), record, sha, durable=False)
             prepared.bench = store.bench_values(record)
+            prepared.travel_mm = store.travel_mm(record)
             # The samples are stored: the database writer needs the header only, and sending the
             # samples back to it cost it as much time as a file's SQL.
             record = replace(record, columns={})
@@ -229,7 +235,11 @@ def _store(item: InboxItem, sha: str, prepared: _Prepared, archived: Path, sessi
                 log_id = _log_row(conn, item, sha, prepared.started, INGESTED, None, archived)
                 if log_id is None:
                     return False
-                _store_record(conn, item, prepared, log_id, series, sha)
+                prepared.warnings = _store_record(conn, item, prepared, log_id, series, sha)
+                if prepared.warnings:
+                    earlier = conn.scalar(select(_LOG.c.warnings).where(_LOG.c.id == log_id))
+                    conn.execute(_LOG_UPDATE, {"log_id": log_id,
+                                               "warnings": "\n".join(filter(None, [earlier, *prepared.warnings]))})
             return True
         except IntegrityError:
             if attempt == _ATTEMPTS - 1:
@@ -238,22 +248,24 @@ def _store(item: InboxItem, sha: str, prepared: _Prepared, archived: Path, sessi
 
 
 def _store_record(conn: Connection, item: InboxItem, prepared: _Prepared, log_id: int, series: SeriesStore,
-                  sha: str) -> None:
+                  sha: str) -> list[str]:
+    """Store the record by its type; returns the warnings for the ingest log."""
     record = prepared.record
     if isinstance(record, Product):
-        store.store_product(conn, record, log_id)
-    elif isinstance(record, CmmReport):
-        store.store_cmm(conn, record, log_id, str(item.path))
-    elif isinstance(record, BenchRun):
+        return store.store_product(conn, record, log_id)
+    if isinstance(record, CmmReport):
+        return store.store_cmm(conn, record, log_id, str(item.path))
+    if isinstance(record, BenchRun):
         store.pair_gear_set(conn, record)
+        store.check_travel(conn, record, prepared.travel_mm)
         if not series.exists(prepared.series_path):
             # Another ingester quarantined the same content and removed the samples (we hold the lock
             # now); the worker kept no samples, so the file (still in the inbox) is read again.
             _write_samples(series, _read(item, keymap=None), sha, durable=True)
         store.store_bench(conn, prepared.bench, log_id, prepared.series_path)
-    else:
-        raise ReadError(item.path, f"reader '{item.kind}'", f"returned a {type(record).__name__}",
-                        "a Product, CmmReport or BenchRun (rackqc.pipeline.ingest.readers)")
+        return []
+    raise ReadError(item.path, f"reader '{item.kind}'", f"returned a {type(record).__name__}",
+                    "a Product, CmmReport or BenchRun (rackqc.pipeline.ingest.readers)")
 
 
 def _quarantine(item: InboxItem, sha: str, prepared: _Prepared, message: str, target: Path, sessions,
@@ -290,7 +302,8 @@ def _message(path: Path, exc: Exception) -> str:
 
 
 _LOG = models.IngestLog.__table__
-_LOG_BY_SHA = select(_LOG.c.id, _LOG.c.status).where(_LOG.c.sha256 == bindparam("sha"))
+_LOG_BY_SHA = select(_LOG.c.id, _LOG.c.status, _LOG.c.error, _LOG.c.finished_at, _LOG.c.warnings).where(
+    _LOG.c.sha256 == bindparam("sha"))
 _LOG_INSERT = insert(_LOG).returning(_LOG.c.id)
 _LOG_UPDATE = update(_LOG).where(_LOG.c.id == bindparam("log_id"))
 
@@ -305,7 +318,11 @@ def _log_row(conn: Connection, item: InboxItem, sha: str, started: datetime, sta
                   error=error, stored_as=str(stored_as), started_at=started, finished_at=datetime.now())
     if known is None:
         return conn.scalar(_LOG_INSERT, {"sha256": sha, **values})
-    conn.execute(_LOG_UPDATE, {"log_id": known.id, **values})
+    # The row is the content's, whatever became of it; its earlier quarantines stay in its history.
+    history = [known.warnings] if known.warnings else []
+    if known.error:
+        history.append(f"quarantined until {known.finished_at:%Y-%m-%d %H:%M:%S}: {known.error}")
+    conn.execute(_LOG_UPDATE, {"log_id": known.id, **values, "warnings": "\n".join(history) or None})
     return known.id
 
 

@@ -15,6 +15,7 @@ from sqlalchemy import Connection, bindparam, insert, select, update
 
 from rackqc.db import models
 from rackqc.domain.errors import ReadError
+from rackqc.domain.limits import implausible_time
 from rackqc.domain.product import Product
 from rackqc.domain.records import BenchRun, CmmReport
 from rackqc.pipeline.ingest.bench_stats import run_stats, typed_columns
@@ -24,7 +25,15 @@ _VALUE_COLUMNS = ("key", "kind", "space", "value", "nominal", "lower_limit", "up
 
 # Statements built once, values bound at execution: SQLAlchemy compiles each once and caches it.
 _PRODUCTS, _RACKS, _GEAR_SETS = models.Product.__table__, models.Rack.__table__, models.GearSet.__table__
-_PRODUCT_KNOWN = select(_PRODUCTS.c.id).where(_PRODUCTS.c.id == bindparam("id"))
+_REVISIONS = models.ProductRevision.__table__
+_PRODUCT_CURRENT = select(_PRODUCTS.c.design, _PRODUCTS.c.revision).where(_PRODUCTS.c.id == bindparam("id"))
+_REPORTS = models.CmmReport.__table__
+_SAME_MEASUREMENT = select(_REPORTS.c.id, _REPORTS.c.source_file).where(
+    (_REPORTS.c.rack_serial == bindparam("serial")) & (_REPORTS.c.measured_at == bindparam("measured_at")))
+_REPORT_VALUES = select(models.CmmValue.__table__.c.key, models.CmmValue.__table__.c.value).where(
+    models.CmmValue.__table__.c.report_id == bindparam("report_id"))
+_GEAR_SET_PRODUCTS = select(_GEAR_SETS.c.serial, _GEAR_SETS.c.product_id).where(
+    _GEAR_SETS.c.rack_serial == bindparam("serial"))
 _PRODUCTS_KNOWN = select(_PRODUCTS.c.id).where(_PRODUCTS.c.id.in_(bindparam("ids", expanding=True)))
 _PRODUCT_UPDATE = update(_PRODUCTS).where(_PRODUCTS.c.id == bindparam("product_id"))
 _RACK_PRODUCT = select(_RACKS.c.product_id).where(_RACKS.c.serial == bindparam("serial"))
@@ -37,18 +46,51 @@ _VALUE_INSERT = insert(models.CmmValue.__table__)
 _BENCH_INSERT = insert(models.BenchRun.__table__)
 
 
-def store_product(conn: Connection, product: Product, ingest_id: int) -> None:
-    """A new product, or a new revision of a known one (the newest file wins)."""
+def store_product(conn: Connection, product: Product, ingest_id: int) -> list[str]:
+    """A new product (revision 1), or a new revision of a known one, its earlier designs kept.
+
+    ``products`` holds the newest design, ``product_revisions`` every design with the file
+    that brought it. The same design again (another file's whitespace or comments) is no
+    revision. Returns the warnings for the ingest log: what a revision changed.
+    """
     design = product.model_dump(mode="json")
-    if conn.scalar(_PRODUCT_KNOWN, {"id": product.id}) is None:
-        conn.execute(insert(_PRODUCTS), {"id": product.id, "design": design, "ingest_id": ingest_id})
-    else:
-        conn.execute(_PRODUCT_UPDATE, {"product_id": product.id, "design": design, "ingest_id": ingest_id})
+    known = conn.execute(_PRODUCT_CURRENT, {"id": product.id}).first()
+    if known is not None and known.design == design:
+        return []
+    revision = 1 if known is None else known.revision + 1
+    conn.execute(insert(_REVISIONS), {"product_id": product.id, "revision": revision, "design": design,
+                                      "ingest_id": ingest_id})
+    values = {"design": design, "ingest_id": ingest_id, "revision": revision}
+    if known is None:
+        conn.execute(insert(_PRODUCTS), {"id": product.id, **values})
+        return []
+    conn.execute(_PRODUCT_UPDATE, {"product_id": product.id, **values})
+    return [f"product {product.id}: revision {revision} replaces revision {known.revision} "
+            f"({design_changes(known.design, design)}); the earlier designs are kept in product_revisions"]
 
 
-def store_cmm(conn: Connection, report: CmmReport, ingest_id: int, source: str) -> int:
-    """Every rack of one CMM file; returns the number of racks."""
+def design_changes(old: dict, new: dict, prefix: str = "") -> str:
+    """'pinion.teeth 7 -> 9, ...': the keys whose values differ between two designs."""
+    changes = []
+    for key in sorted(set(old) | set(new)):
+        a, b = old.get(key), new.get(key)
+        if isinstance(a, dict) and isinstance(b, dict):
+            inner = design_changes(a, b, f"{prefix}{key}.")
+            changes += [inner] if inner else []
+        elif a != b:
+            changes.append(f"{prefix}{key} {a!r} -> {b!r}")
+    return ", ".join(changes)
+
+
+def store_cmm(conn: Connection, report: CmmReport, ingest_id: int, source: str) -> list[str]:
+    """Every rack of one CMM file; returns the warnings for the ingest log.
+
+    A rack measured at the same time as a stored report is the same measurement sent
+    again (another line ending, another file name): identical values are a duplicate,
+    left out with a warning; other values are a contradiction and refuse the file.
+    """
     values = report.values
+    warnings = list(report.warnings)
     _require_products(conn, set(values["product"]), source, "the CMM report")
     # Python objects column by column (NaN becomes None, NULL in SQL): rows built from these
     # cost a fifth of DataFrame.to_dict, which was most of the time a CMM file spent here.
@@ -57,20 +99,53 @@ def store_cmm(conn: Connection, report: CmmReport, ingest_id: int, source: str) 
     racks = values.groupby(["rack_serial", "measured_at"], sort=False).indices
     for (serial, measured_at), rows in racks.items():
         product_id = column["product"][rows[0]]
+        when = pd.Timestamp(measured_at).to_pydatetime()
+        insane = implausible_time(when)
+        if insane:
+            raise ReadError(source, f"line {column['source_line'][rows[0]]}, rack {serial}", *insane)
         _ensure_rack(conn, serial, product_id, source)
+        duplicate = _duplicate_of(conn, serial, when, column, rows, source)
+        if duplicate:
+            warnings.append(duplicate)
+            continue
         report_id = conn.scalar(_REPORT_INSERT, dict(
-            rack_serial=serial, product_id=product_id, measured_at=pd.Timestamp(measured_at).to_pydatetime(),
+            rack_serial=serial, product_id=product_id, measured_at=when,
             batch=_first(column["batch"][rows]), operator=_first(column["operator"][rows]),
             machine=_first(column["machine"][rows]), source_file=source, ingest_id=ingest_id))
         cells = zip(*(column[c][rows].tolist() for c in _VALUE_COLUMNS))
         conn.execute(_VALUE_INSERT, [dict(zip(_VALUE_COLUMNS, row), report_id=report_id) for row in cells])
-    return len(racks)
+    return warnings
+
+
+def _duplicate_of(conn: Connection, serial: str, when, column: dict, rows, source: str) -> str | None:
+    """The warning if this rack's measurement at ``when`` is stored already with the same values, else None."""
+    stored = conn.execute(_SAME_MEASUREMENT, {"serial": serial, "measured_at": when}).first()
+    if stored is None:
+        return None
+    mine = {(k, _number(v)) for k, v in zip(column["key"][rows].tolist(), column["value"][rows].tolist())}
+    theirs = {(k, _number(v)) for k, v in conn.execute(_REPORT_VALUES, {"report_id": stored.id})}
+    if mine != theirs:
+        raise ReadError(source, f"line {column['source_line'][rows[0]]}, rack {serial}",
+                        f"measured at {when} with other values than the stored report from {stored.source_file}",
+                        "a re-measurement to carry its own measurement time")
+    return (f"{source}: rack {serial} measured at {when} is a duplicate of the report from "
+            f"{stored.source_file}; left out")
+
+
+def _number(value) -> float | None:
+    # Rounded: the same text read from two files is the same float, but a database may return it re-rounded.
+    return None if value is None else round(float(value), 9)
 
 
 def pair_gear_set(conn: Connection, run: BenchRun) -> None:
     """Record which rack and pinion a gear set holds; a contradiction is a bad file."""
     meta = run.meta
     _require_products(conn, {meta.product}, run.source, "the bench file")
+    measured_as = conn.scalar(_RACK_PRODUCT, {"serial": meta.rack_serial})
+    if measured_as is not None and measured_as != meta.product:
+        raise ReadError(run.source, "header 'product'",
+                        f"gear set {meta.gear_set_serial} is product {meta.product}, its rack {meta.rack_serial} "
+                        f"was measured as product {measured_as}", "the product of the rack's CMM reports")
     given = {"rack_serial": meta.rack_serial, "pinion_serial": meta.pinion_serial, "product_id": meta.product}
     related = conn.execute(_GEAR_SETS_RELATED, {"serial": meta.gear_set_serial, **given}).all()
     same = next((row for row in related if row.serial == meta.gear_set_serial), None)
@@ -86,6 +161,29 @@ def pair_gear_set(conn: Connection, run: BenchRun) -> None:
         raise ReadError(run.source, f"header '{column}'", f"{given[column]} is already in gear set {row.serial}",
                         f"a {column.split('_')[0]} not yet built into another gear set")
     conn.execute(insert(_GEAR_SETS), {"serial": meta.gear_set_serial, **given})
+
+
+#: A bench run's rack travel as a share of its product's toothed rack length: the examples travel
+#: 0.86 of it; a tenth is a run in metres labelled mm, more than all of it a rack beyond its teeth.
+TRAVEL_SHARE = (0.1, 1.0)
+
+
+def travel_mm(run: BenchRun) -> float:
+    """Peak-to-peak rack position of a run, mm."""
+    position = run.columns["rack_position"]
+    return float(position.max() - position.min())
+
+
+def check_travel(conn: Connection, run: BenchRun, travel: float) -> None:
+    """Refuse a run whose rack travel no rack of its product can make (seed §2: toothed length
+    = tooth spaces x transverse pitch p_t = pi m_n / cos(beta))."""
+    product = Product.model_validate(conn.scalar(select(_PRODUCTS.c.design).where(_PRODUCTS.c.id == run.meta.product)))
+    toothed_mm = product.rack.tooth_spaces * product.transverse_pitch_mm
+    lo, hi = (share * toothed_mm for share in TRAVEL_SHARE)
+    if not lo <= travel <= hi:
+        raise ReadError(run.source, "column 'rack_position'",
+                        f"the rack travels {travel:.4g} mm, product {run.meta.product}'s toothed length is "
+                        f"{toothed_mm:.4g} mm", f"a travel from {lo:.3g} to {hi:.3g} mm: is the column's unit right?")
 
 
 def bench_values(run: BenchRun) -> dict:
@@ -120,6 +218,11 @@ def _known(conn: Connection) -> str:
 
 def _ensure_rack(conn: Connection, serial: str, product_id: str, source: str) -> None:
     known = conn.scalar(_RACK_PRODUCT, {"serial": serial})
+    for gear_set, built_as in conn.execute(_GEAR_SET_PRODUCTS, {"serial": serial}):
+        if built_as != product_id:
+            raise ReadError(source, f"rack {serial}", f"measured as product {product_id}, but gear set {gear_set} "
+                                                     f"holding it is product {built_as}",
+                            "the product of the gear set's bench files")
     if known is None:
         conn.execute(insert(_RACKS), {"serial": serial, "product_id": product_id})
     elif known != product_id:
