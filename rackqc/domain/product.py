@@ -112,6 +112,10 @@ def parse_product(text: str, source: str = "<string>") -> Product:
     """Parse and validate the TOML text of a product design file."""
     try:
         raw = tomllib.loads(text)
+    except RecursionError:
+        # tomllib recurses per nested array or inline table; Python's limit ends it, not the file.
+        raise ReadError(source, f"line {_deepest_line(text)}", "arrays or tables nested too deep to read",
+                        "a product design, nested a few levels at most") from None
     except tomllib.TOMLDecodeError as exc:
         # Python 3.11's TOMLDecodeError carries the position only in its text: "(at line 3, column 7)".
         found = re.search(r"line (\d+)", str(exc))
@@ -126,6 +130,17 @@ def parse_product(text: str, source: str = "<string>") -> Product:
         found = err.get("input")
         problem = f"{err['msg']}" + ("" if err["type"] == "missing" else f", found {found!r}")
         raise ReadError(source, f"key '{key}'", problem, _expectation(err)) from exc
+
+
+def _deepest_line(text: str) -> int:
+    """1-based line where bracket nesting is deepest (strings not told apart: only for the message)."""
+    depth = deepest = line = at = 0
+    for ch in text:
+        line += ch == "\n"
+        depth += (ch in "[{") - (ch in "]}")
+        if depth > deepest:
+            deepest, at = depth, line
+    return at + 1
 
 
 def _expectation(err: dict) -> str:

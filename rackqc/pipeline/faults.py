@@ -67,12 +67,25 @@ def storage_fault(exc: BaseException) -> StorageFault | None:
         state = getattr(exc, "sqlstate", None)
         if state in _PG_STATES:
             return StorageFault(_PG_STATES[state], str(exc).strip().splitlines()[0])
+        if _unreachable(exc):
+            return StorageFault("the database cannot be reached", str(exc).strip().splitlines()[0])
         if isinstance(exc, sqlite3.OperationalError):
             reason = next((r for t, r in _SQLITE_TEXTS.items() if t in str(exc)), None)
             if reason:
                 return StorageFault(reason, f"SQLite: {exc}")
         exc = getattr(exc, "orig", None) or exc.__cause__ or exc.__context__
     return None
+
+
+#: What a database driver says when no server answers (psycopg, libpq): no fault of any file.
+_UNREACHABLE_TEXTS = ("connection refused", "could not connect", "connection failed", "could not translate host name",
+                      "timeout expired", "no route to host", "name or service not known")
+
+
+def _unreachable(exc: BaseException) -> bool:
+    module = type(exc).__module__
+    return (type(exc).__name__ == "OperationalError" and module.startswith("psycopg")
+            and any(t in str(exc).lower() for t in _UNREACHABLE_TEXTS))
 
 
 def describe(db_url: str, data_dir: Path) -> str:

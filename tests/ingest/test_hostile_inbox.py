@@ -353,3 +353,33 @@ def test_a_quarantined_file_that_later_goes_in_keeps_its_quarantine_history(tmp_
         row = s.execute(select(models.IngestLog).where(models.IngestLog.file_name == BENCH[0].name)).scalar_one()
     engine.dispose()
     assert row.status == "ingested" and "quarantined until" in row.warnings and "no design file" in row.warnings
+
+
+# --- 7: every failure a message naming the file and line -----------------------------------------
+
+def with_serial(serial: str) -> str:
+    return BENCH[0].read_text().replace("# gear_set_serial: GS26-00001", f"# gear_set_serial: {serial}", 1)
+
+
+@pytest.mark.parametrize("name, content, expected", [
+    ("serial_path.csv", lambda: with_serial("../../etc"), "line 1: gear_set_serial '../../etc' cannot name a part"),
+    ("serial_long.csv", lambda: with_serial("G" * 300), "line 1: gear_set_serial 'GGG"),
+    ("deep.toml", lambda: "x = " + "[" * 5000 + "]" * 5000 + "\n", "line 1: arrays or tables nested too deep"),
+    ("long_line.csv", lambda: BENCH[0].read_text().replace("\n0.100,", "\n" + "1," * 2_500_000 + "\n0.100,", 1),
+     "line 21: 2500001 field(s)"),
+])
+def test_files_no_reader_foresaw_get_a_message_with_file_and_line(tmp_path, db_url, name, content, expected):
+    box = inbox_with(tmp_path)
+    (box / name).write_text(content())
+    (path, message), = run_ingest(box, tmp_path / "data", db_url).errors
+    assert message.startswith(f"{box / name}: {expected}")
+    assert "reader failed" not in message and len(message) < 400
+
+
+def test_an_unreachable_database_is_a_message_not_a_traceback(tmp_path):
+    box = inbox_with(tmp_path, BENCH[0])
+    result = CliRunner().invoke(app, ["ingest", str(box), "--data", str(tmp_path / "data"),
+                                      "--db", "postgresql+psycopg://rackqc:secret@127.0.0.1:1/rackqc"])
+    assert result.exit_code == 5, result.output            # a storage fault: stopped, nothing moved
+    assert "the database cannot be reached" in result.output and "secret" not in result.output
+    assert (box / BENCH[0].name).exists()

@@ -88,7 +88,7 @@ def test_corrupted_file_through_ingest_is_quarantined_whole_or_stored_as_read(da
             if error is not None:                  # the reader's error, word for word
                 assert message == str(error)
             else:                                  # readable, but contradicts the store (e.g. an unknown product)
-                assert message.startswith(str(path)) and "internal error" not in message, message
+                assert message.startswith(str(path)) and "the reader failed" not in message, message
             quarantined = store / "quarantine" / kind / path.name
             assert quarantined.read_bytes() == variant.damaged
             assert quarantined.with_name(path.name + ".error.txt").read_text(encoding="utf-8") == message + "\n"

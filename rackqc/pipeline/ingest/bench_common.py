@@ -9,6 +9,7 @@ CSV and a TDMS file breaking the same rule get the same message.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Iterable, Mapping
 from datetime import datetime
 from pathlib import Path
@@ -40,6 +41,12 @@ STROKE_COUNTS = {"rack_drive": (2,), "pinion_drive": (1, 2)}
 
 #: Fewest samples a run can have and still show a direction.
 MIN_SAMPLES = 2
+
+#: Header keys that name things in the store: a serial or product id is a column of 64
+#: characters and a gear set's serial names its series folder (rackqc.db.series).
+SERIAL_KEYS = ("gear_set_serial", "rack_serial", "pinion_serial", "product")
+SERIAL_MAX = 64
+_SERIAL = re.compile(r"[A-Za-z0-9_\-][A-Za-z0-9_.\-]*")
 
 
 def parse_meta(header: Mapping[str, object], path: str | Path,
@@ -77,6 +84,8 @@ def parse_meta(header: Mapping[str, object], path: str | Path,
                             "all of " + ", ".join(required))
         if not text[key]:
             raise ReadError(path, where(key), f"'{key}' is empty", "a value")
+    for key in SERIAL_KEYS:
+        _check_serial(text[key], key, path, where(key))
     if text["test"] not in BENCH_TESTS:
         raise ReadError(path, where("test"), f"unknown test '{text['test']}'",
                         " or ".join(BENCH_TESTS))
@@ -210,6 +219,13 @@ def _check_increasing(time: np.ndarray, path, line_offset, channel: str) -> None
         raise ReadError(path, sample_location(i, line_offset, channel),
                         f"time {time[i]:g} s does not follow {time[i - 1]:g} s",
                         "strictly increasing time")
+
+
+def _check_serial(value: str, key: str, path, where: str) -> None:
+    if len(value) > SERIAL_MAX or not _SERIAL.fullmatch(value):
+        shown = value if len(value) <= 80 else value[:77] + "..."
+        raise ReadError(path, where, f"{key} {shown!r} cannot name a part in the store",
+                        f"at most {SERIAL_MAX} letters, digits, '_', '-' or '.', not starting with '.'")
 
 
 def _positive(text: str, path, where: str, key: str) -> float:

@@ -298,7 +298,17 @@ def _message(path: Path, exc: Exception) -> str:
     if fault is not None:
         raise fault from exc
     first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-    return f"{path}: internal error {type(exc).__name__}: {first}"
+    where = _line_of(exc)
+    return (f"{path}: {where}: the reader failed on this file ({type(exc).__name__}: {first[:200]}) "
+            f"(expected a file the reader can parse; the file is kept in quarantine, report this message)")
+
+
+def _line_of(exc: Exception) -> str:
+    """Where in the file a reader's unforeseen failure was, if the exception says (csv, TOML, JSON do)."""
+    for attribute in ("line_num", "lineno"):
+        if isinstance(getattr(exc, attribute, None), int):
+            return f"line {getattr(exc, attribute)}"
+    return "line unknown"
 
 
 _LOG = models.IngestLog.__table__
