@@ -10,14 +10,24 @@ Two ways, checked on every request (pages, callbacks, assets):
   and overwrites the header a client sends (docs/dashboard.md).
 
 ``check_bind`` refuses any address but loopback without one of them.
+
+Basic auth is throttled (:class:`Throttle`): after a few failed sign-ins from one
+address for one name, or many from one address, that address waits (HTTP 429,
+``Retry-After``) and its passwords are not even checked. A name that is not in
+the file costs as much time as a wrong password (a hash of a decoy is checked),
+so names cannot be told apart by the response time.
 """
 
 from __future__ import annotations
 
 import getpass
 import ipaddress
+import secrets
 import sys
-from dataclasses import dataclass
+import threading
+import time
+from collections import defaultdict, deque
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from flask import Flask, Response, request
@@ -30,10 +40,53 @@ class AuthRequired(RuntimeError):
     """The dashboard was asked to listen beyond this machine without authentication."""
 
 
+@dataclass
+class Throttle:
+    """Failed sign-ins per (address, name) and per address in a sliding window; a lock-out when too many.
+
+    Defaults: 5 failures for one name or 20 from one address within 15 min lock that
+    address out for 5 min (for that name, or for all). A success clears its (address,
+    name) count. In memory, per dashboard process (waitress runs one).
+    """
+
+    per_name: int = 5
+    per_address: int = 20
+    window_s: float = 900.0
+    lockout_s: float = 300.0
+    clock: object = time.monotonic
+    _failures: dict = field(default_factory=lambda: defaultdict(deque), repr=False)
+    _locked_until: dict = field(default_factory=dict, repr=False)
+    _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def wait_s(self, address: str, name: str) -> float:
+        """Seconds ``address`` must still wait before signing in as ``name`` (0: it may try)."""
+        now = self.clock()
+        with self._lock:
+            until = max(self._locked_until.get((address, name), 0.0), self._locked_until.get(address, 0.0))
+        return max(0.0, until - now)
+
+    def failed(self, address: str, name: str) -> None:
+        now = self.clock()
+        with self._lock:
+            for key, limit in (((address, name), self.per_name), (address, self.per_address)):
+                times = self._failures[key]
+                times.append(now)
+                while times and times[0] < now - self.window_s:
+                    times.popleft()
+                if len(times) >= limit:
+                    self._locked_until[key] = now + self.lockout_s
+                    times.clear()
+
+    def succeeded(self, address: str, name: str) -> None:
+        with self._lock:
+            self._failures.pop((address, name), None)
+
+
 @dataclass(frozen=True)
 class BasicAuth:
     users: dict[str, str]          # name -> password hash
     source: str = ""
+    throttle: Throttle = field(default_factory=Throttle, compare=False)
 
     @classmethod
     def from_file(cls, path: str | Path) -> "BasicAuth":
@@ -53,11 +106,26 @@ class BasicAuth:
 
     def allows(self) -> bool:
         given = request.authorization
-        if given is None or given.type != "basic" or given.username not in self.users:
+        if given is None or given.type != "basic":
             return False
-        return check_password_hash(self.users[given.username], given.password or "")
+        address, name = request.remote_addr or "", given.username or ""
+        if self.throttle.wait_s(address, name) > 0:
+            return False
+        # An unknown name checks the decoy hash: the same work, the same time as a known one.
+        ok = check_password_hash(self.users.get(name, self._decoy), given.password or "") and name in self.users
+        (self.throttle.succeeded if ok else self.throttle.failed)(address, name)
+        return ok
+
+    @property
+    def _decoy(self) -> str:
+        return _decoy_hash(next(iter(self.users.values())))
 
     def refusal(self) -> Response:
+        given = request.authorization
+        wait = self.throttle.wait_s(request.remote_addr or "", (given.username or "") if given else "")
+        if wait > 0:
+            return Response("rackqc: too many failed sign-ins from this address; try again later.\n", 429,
+                            {"Retry-After": str(int(wait) + 1)})
         return Response("rackqc: sign in with your dashboard user.\n", 401,
                         {"WWW-Authenticate": f'Basic realm="{REALM}", charset="UTF-8"'})
 
@@ -75,6 +143,16 @@ class ProxyHeaderAuth:
 
 
 Auth = BasicAuth | ProxyHeaderAuth
+
+_DECOYS: dict[str, str] = {}
+
+
+def _decoy_hash(model: str) -> str:
+    """A hash of a random password made like ``model`` (same method and cost), once per method."""
+    method = model.split("$", 1)[0]
+    if method not in _DECOYS:
+        _DECOYS[method] = generate_password_hash(secrets.token_hex(16), method=method)
+    return _DECOYS[method]
 
 
 def auth_from(users_file: str | Path | None = None, proxy_header: str | None = None) -> Auth | None:

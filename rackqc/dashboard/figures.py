@@ -51,8 +51,17 @@ def empty_figure(message: str) -> go.Figure:
     return fig.update_layout(height=260, margin={"l": 20, "r": 20, "t": 30, "b": 20})
 
 
+def plain_text(text: str) -> str:
+    """``text`` as plotly shows it literally: its title HTML (``<a href>``, ``<b>``) escaped.
+
+    Titles name serials and products from the plant's files; a serial holding
+    ``<a href=...>`` must not become a live link (issue 16, item 8).
+    """
+    return str(text).replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+
+
 def _finish(fig: go.Figure, title: str, height: int, export: str | None = None) -> go.Figure:
-    fig.update_layout(template=TEMPLATE, title={"text": title, "x": 0.01}, height=height,
+    fig.update_layout(template=TEMPLATE, title={"text": plain_text(title), "x": 0.01}, height=height,
                       margin={"l": 70, "r": 20, "t": 70, "b": 50},
                       meta={"export": export} if export else None)
     return fig

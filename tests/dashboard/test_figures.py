@@ -221,3 +221,16 @@ def test_figure_frame_round_trips_plotted_data_with_axis_titles():
 
 def test_empty_figure_says_why():
     assert figures.empty_figure("no data").layout.annotations[0].text == "no data"
+
+
+def test_a_serial_holding_html_is_plain_text_in_a_title():
+    """Issue 16, item 8: a rack serial with <a href=...> became a live link in a plot title."""
+    from rackqc.dashboard.figures import flag_totals_figure, plain_text
+
+    hostile = "<a href='https://evil.example'>RK26-1</a> & <b>co</b>"
+    counts = pd.DataFrame({"check_name": ["roll_pp"], "status": ["pass"], "n": [3]})
+    fig = flag_totals_figure(counts, f"flags of {hostile}")
+    assert "<a" not in fig.layout.title.text and "<b>" not in fig.layout.title.text
+    assert fig.layout.title.text == "flags of " + plain_text(hostile)
+    assert plain_text(hostile) == ("&lt;a href='https://evil.example'&gt;RK26-1&lt;/a&gt; &amp; "
+                                   "&lt;b&gt;co&lt;/b&gt;")
