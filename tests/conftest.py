@@ -22,16 +22,14 @@ from rackqc.db.engine import make_engine, session_factory, upgrade
 
 PG_URL_VAR = "RACKQC_TEST_PG_URL"
 
+# Tests write their inbox files a moment before ingesting them: no settle time (rackqc.config) for
+# the whole session, session fixtures and the commands tests start included; a test of the settle
+# time sets its own.
+os.environ["RACKQC_SETTLE_S"] = "0"
+
 
 def _in_ci() -> bool:
     return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
-
-
-@pytest.fixture(autouse=True)
-def no_settle_time(monkeypatch: pytest.MonkeyPatch) -> None:
-    """Tests write their inbox files a moment before ingesting them: no settle time (rackqc.config),
-    unless a test sets one itself."""
-    monkeypatch.setenv("RACKQC_SETTLE_S", "0")
 
 
 @pytest.fixture(params=["sqlite", pytest.param("postgres", marks=pytest.mark.postgres)])

@@ -116,10 +116,12 @@ def test_canonical_file_unchanged_and_magnitudes_agree_across_stations():
     arcmin = read_bench_csv(RACK_ARCMIN).data
     for column in ("rack_position", "rack_roll", "yoke_position", "rack_force"):
         np.testing.assert_array_equal(deg[column], raw[column])
-    # same gear design, same bench: after conversion the two files look alike
-    for column, rel in (("rack_force", 0.05), ("yoke_position", 1.0), ("rack_roll", 1.0)):
+    # Same gear design, same bench: after conversion the two files' mean magnitudes agree within a
+    # factor (measured: force 1.0001, yoke 1.35, roll 1.06); a conversion missed or applied twice is
+    # off by 60 (arcmin) or 1000 (mm, kN). The former rel=1.0 held for any two positive numbers.
+    for column, factor in (("rack_force", 1.05), ("yoke_position", 2.0), ("rack_roll", 2.0)):
         a, b = np.abs(deg[column]).mean(), np.abs(arcmin[column]).mean()
-        assert abs(a - b) <= rel * max(a, b), column
+        assert max(a, b) / min(a, b) <= factor, (column, a, b)
     assert np.abs(arcmin["rack_force"]).mean() == pytest.approx(165, rel=0.05)
     assert np.abs(arcmin["rack_roll"]).max() < 0.1
 

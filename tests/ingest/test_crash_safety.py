@@ -1,4 +1,9 @@
-"""Killed at any point, the next ingestion finishes the job: no duplicate row, no lost file."""
+"""Killed at any point, the next ingestion finishes the job: no duplicate row, no lost file.
+
+The plant and the kill points are drawn from one seed, printed (``pytest -s``) and given back with
+``RACKQC_CRASH_SEED`` to replay a failure; every kill is asserted to have landed while the ingester
+still had work, so the test never passes on fewer kills than it claims.
+"""
 
 from __future__ import annotations
 
@@ -29,10 +34,15 @@ def files_in(folder: Path) -> set[str]:
     return {p.name for p in folder.rglob("*") if p.is_file() and not p.name.endswith(".error.txt")}
 
 
+#: One seed for the plant and the kills: printed, and read back from the environment to replay a run.
+SEED = int(os.environ.get("RACKQC_CRASH_SEED") or random.randrange(2**31))
+KILLS = 4
+
+
 @pytest.fixture(scope="module")
 def plant(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("plant")
-    generate_plant(out, n_sets=48, seed=random.randrange(2**31))   # 3+ batches of 16 left for 4 kills
+    generate_plant(out, n_sets=48, seed=SEED)   # 3+ batches of 16 left for 4 kills
     return out / "inbox"
 
 
@@ -47,12 +57,14 @@ def test_sigkill_at_random_points_then_rerun_equals_uninterrupted(plant, tmp_pat
     inbox, data = tmp_path / "inbox", tmp_path / "data"
     shutil.copytree(plant, inbox)
     originals = files_in(plant)
-    rng = random.Random()
+    print(f"plant and kills from seed {SEED} (RACKQC_CRASH_SEED={SEED} replays them)")
+    rng = random.Random(SEED)
     kills = 0
-    for _ in range(4):
+    for _ in range(KILLS):
         # Kill once a random number of further files has gone through, plus a random instant,
         # so that the kill lands inside the work (a read, a transaction, a move) and not after it.
-        target = len(files_in(data / "archive")) + rng.randint(1, max(1, len(originals) // 5))
+        # At most a tenth of the plant's files a kill: four kills end before the last two batches.
+        target = len(files_in(data / "archive")) + rng.randint(1, max(1, len(originals) // 10))
         proc = subprocess.Popen(ingest_command(inbox, data, crash_url), stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
         deadline = time.monotonic() + 60
@@ -65,7 +77,7 @@ def test_sigkill_at_random_points_then_rerun_equals_uninterrupted(plant, tmp_pat
         proc.wait()
     subprocess.run(ingest_command(inbox, data, crash_url), check=True, capture_output=True)
 
-    assert kills >= 3, f"only {kills} kills landed before the ingest finished: make the plant larger"
+    assert kills == KILLS, f"seed {SEED}: only {kills} of {KILLS} kills landed before the ingest finished"
     assert store_content(crash_url) == expected
     # No lost file: every original is in the archive, none left behind, none duplicated.
     assert files_in(inbox) == set()

@@ -383,3 +383,12 @@ def test_an_unreachable_database_is_a_message_not_a_traceback(tmp_path):
     assert result.exit_code == 5, result.output            # a storage fault: stopped, nothing moved
     assert "the database cannot be reached" in result.output and "secret" not in result.output
     assert (box / BENCH[0].name).exists()
+
+
+def test_reports_and_runs_wait_for_a_product_file_still_arriving(tmp_path, db_url):
+    box = inbox_with(tmp_path, BENCH[0])
+    old = time.time() - 60
+    os.utime(box / BENCH[0].name, (old, old))          # the bench file is complete, the product is not
+    summary = run_ingest(box, tmp_path / "data", db_url, settle_s=30)
+    assert sorted(Path(p).name for p in summary.settling) == sorted([PRODUCT.name, BENCH[0].name])
+    assert summary.errors == [] and (box / BENCH[0].name).exists()

@@ -1,10 +1,12 @@
 """The nightly job killed (SIGKILL) in ingest, compute and quality, then run again: the store an uninterrupted night gives.
 
 tests/ingest/test_crash_safety.py kills ``rackqc ingest`` alone; here the whole
-``rackqc nightly`` is killed at points chosen from what it has visibly done
-(files archived, prediction files written), so the kills land in every stage,
-and the final store is compared table by table, Parquet file by Parquet file
-(:mod:`storedump`). ``rackqc diagnose --all`` only reads: killed anywhere it
+``rackqc nightly`` is killed once in each stage it runs: the stage is told by the
+summary lines the night prints as each stage ends (``ingest: ...``, ``compute: ...``,
+``quality: ...``), so each kill is asserted to have landed in its stage, not
+guessed from files afterwards. The final store is compared table by table, Parquet
+file by Parquet file (:mod:`storedump`). The random delays come from a seed that is
+printed and can be given back (``RACKQC_KILL_SEED``) to replay a failure. ``rackqc diagnose --all`` only reads: killed anywhere it
 leaves the store, its files and the SQLite file byte for byte as they were.
 """
 
@@ -17,8 +19,8 @@ import shutil
 import signal
 import subprocess
 import sys
+import threading
 import time
-from collections import Counter
 from pathlib import Path
 
 import pytest
@@ -30,10 +32,12 @@ from storedump import parquet_files, second_database, store_dump
 pytestmark = pytest.mark.slow
 
 N_SETS = 8
-#: Where to kill: the stage, and how much of it must be visibly done first (fraction of predictions; ingest: its first samples written).
-#: Files are archived a batch (16) at a time, so archived files say too late where ingest is. Prediction
-#: files come a few ms apart (no fsync each): after 70 % of them the rest were written within the kill's delay.
-KILL_POINTS = (("ingest", None), ("compute", 0.2), ("compute", 0.4), ("quality", 1.0))
+#: The stages of the night in order, each ended by its summary line (rackqc.cli.console.print_summary).
+STAGES = ("ingest", "compute", "quality")
+#: Where to kill: the stage, and how much of it must be visibly done first (fraction of predictions;
+#: ingest: its first samples written; quality: compute's summary printed). Prediction files come a few ms
+#: apart: after 40 % of them the rest are still being written when the kill comes.
+KILL_POINTS = (("ingest", None), ("compute", 0.2), ("compute", 0.4), ("quality", None))
 
 
 def cli(*args: str) -> list[str]:
@@ -65,18 +69,29 @@ def _night(inbox: Path, data: Path, url: str) -> None:
     assert done.returncode == 0, done.stderr.decode()[-2000:]
 
 
-def _kill_when(command: list[str], ready, rng: random.Random, timeout: float = 120) -> bool:
-    """Start ``command``, SIGKILL it a random instant after ``ready()``; False if it finished first."""
-    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+def _kill_when(command: list[str], ready, rng: random.Random, timeout: float = 120) -> str | None:
+    """Start ``command``, SIGKILL it a random instant after ``ready(stages_done)``; the stage it died in,
+    or None if it finished first. ``stages_done``: the stages whose summary line it has printed."""
+    proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    printed: list[str] = []
+    reader = threading.Thread(target=lambda: printed.extend(proc.stderr), daemon=True)
+    reader.start()
     deadline = time.monotonic() + timeout
-    while proc.poll() is None and not ready() and time.monotonic() < deadline:
+    while proc.poll() is None and not ready(_done(printed)) and time.monotonic() < deadline:
         time.sleep(0.002)
-    time.sleep(rng.uniform(0.0, 0.05))
-    killed = proc.poll() is None
-    if killed:
+    time.sleep(rng.uniform(0.0, 0.02))
+    stage = None
+    if proc.poll() is None:
+        done = _done(printed)      # read before the kill: a line printed after it was never printed
         os.kill(proc.pid, signal.SIGKILL)
+        stage = next((s for s in STAGES if s not in done), None)
     proc.wait()
-    return killed
+    reader.join(5)
+    return stage
+
+
+def _done(printed: list[str]) -> set[str]:
+    return {stage for stage in STAGES for line in list(printed) if line.startswith(f"{stage}: ")}
 
 
 def test_nightly_killed_in_every_stage_then_rerun_equals_uninterrupted(plant, sqlite_night, tmp_path, db_url, request):
@@ -94,23 +109,24 @@ def test_nightly_killed_in_every_stage_then_rerun_equals_uninterrupted(plant, sq
     url = second_database(db_url, tmp_path, request)
     inbox, data = tmp_path / "inbox", tmp_path / "data"
     shutil.copytree(plant, inbox)
-    rng = random.Random(20261214)
-    landed = Counter()
+    seed = int(os.environ.get("RACKQC_KILL_SEED") or random.randrange(2**31))
+    print(f"kill delays from seed {seed} (RACKQC_KILL_SEED={seed} replays them)")
+    rng = random.Random(seed)
+    landed = []
     for stage, fraction in KILL_POINTS:
         if stage == "ingest":
             # Samples on disk, not files archived: a batch of 16 files is archived at once, and
             # after the first batch of this small inbox the rest ingests within the kill's delay.
-            ready = lambda: count(data / "series", "*.parquet") >= 1  # noqa: E731
+            ready = lambda done: count(data / "series", "*.parquet") >= 1  # noqa: E731
+        elif stage == "compute":
+            ready = lambda done: count(data / "series" / "predictions", "*.parquet") >= fraction * n_predictions  # noqa: E731
         else:
-            ready = lambda: count(data / "series" / "predictions", "*.parquet") >= fraction * n_predictions  # noqa: E731
-        if _kill_when(cli("nightly", str(inbox), "--data", str(data), "--db", url), ready, rng):
-            # The stage it was in, from what it had done when it died.
-            landed["ingest" if count(inbox) else "compute" if count(
-                data / "series" / "predictions", "*.parquet") < n_predictions else "quality"] += 1
+            ready = lambda done: "compute" in done  # noqa: E731
+        landed.append(_kill_when(cli("nightly", str(inbox), "--data", str(data), "--db", url), ready, rng))
     _night(inbox, data, url)
 
-    print(f"kills landed by stage: {dict(landed)}")   # docs/reliability.md quotes these (pytest -s)
-    assert landed["ingest"] >= 1 and landed["compute"] >= 1, landed
+    print(f"kills landed in: {landed}")   # docs/reliability.md quotes these (pytest -s)
+    assert landed == [stage for stage, _ in KILL_POINTS], f"seed {seed}: kills meant for {KILL_POINTS} landed in {landed}"
     assert store_dump(url, [inbox, data]) == expected
     assert parquet_files(data / "series") == expected_files          # none lost, none orphaned, same bytes
     assert count(inbox) == 0 and count(data / "archive") == n_files

@@ -111,7 +111,8 @@ def settled(items: list[InboxItem], settle_s: float, now: float | None = None
     rsync set the old mtime only once the bytes are complete): one still changing is
     left for the next run, so half a file is never stored as complete. Each ready item
     remembers its size and mtime (``seen``), checked again once it is hashed
-    (:func:`changed_since_seen`).
+    (:func:`changed_since_seen`). Items of a later processing order than a settling one
+    wait with it.
     """
     now = time.time() if now is None else now
     ready, settling = [], []
@@ -119,7 +120,11 @@ def settled(items: list[InboxItem], settle_s: float, now: float | None = None
         infos = [os.lstat(p) for p in [item.path, *item.companions]]
         item.seen = tuple((i.st_size, i.st_mtime_ns) for i in infos)
         (ready if now - max(i.st_mtime for i in infos) >= settle_s else settling).append(item)
-    return ready, settling
+    # A product file still arriving holds back the reports and runs checked against it: read
+    # now, they would be quarantined for a product that is a few seconds from the store.
+    first_waiting = min((order_of(item.kind) for item in settling), default=UNKNOWN_ORDER + 1)
+    held = [item for item in ready if order_of(item.kind) > first_waiting]
+    return [item for item in ready if order_of(item.kind) <= first_waiting], settling + held
 
 
 def changed_since_seen(item: InboxItem) -> bool:
