@@ -25,11 +25,11 @@ from rackqc.pipeline.ingest.filing import NAME_MAX
 from rackqc.pipeline.ingest.safety import inbox_lock
 from rackqc.pipeline.stages import run_ingest
 
+from hostilefiles import hostile
 from plantfiles import DATA, EXAMPLES, row_counts
 
 PRODUCT = DATA / "products" / "RP7-M20.toml"
 BENCH = sorted((DATA / "bench").glob("*.csv"))
-HOSTILE = DATA / "hostile"
 
 
 def inbox_with(tmp_path: Path, *files: Path) -> Path:
@@ -238,7 +238,7 @@ def test_a_second_ingester_on_a_held_inbox_stops_with_a_message_and_touches_noth
 def test_markup_in_a_file_is_printed_as_text_and_the_night_goes_on(tmp_path, command):
     # The whole example plant: quality on a gear set with one bench test of two fails on its own
     # (a TypeError in plan_gear_sets, reported in docs/reliability.md, not this item).
-    box = inbox_with(tmp_path, HOSTILE / "markup_header.csv", *EXAMPLES)
+    box = inbox_with(tmp_path, hostile("markup_header.csv", tmp_path / "corpus"), *EXAMPLES)
     result = CliRunner().invoke(app, [command, str(box), "--data", str(tmp_path / "data")])
     assert result.exit_code == 3, result.output           # a quarantined file, not a crash (exit 1)
     assert "MarkupError" not in result.output and "Traceback" not in result.output
@@ -262,7 +262,7 @@ CMM = sorted((DATA / "cmm").iterdir())
     ("teeth_true.toml", "key 'pinion.teeth': Input should be a valid integer, found True"),
 ])
 def test_wrong_data_is_quarantined_with_what_was_expected(tmp_path, db_url, name, expected):
-    box = inbox_with(tmp_path, HOSTILE / name)
+    box = inbox_with(tmp_path, hostile(name, tmp_path / "corpus"))
     summary = run_ingest(box, tmp_path / "data", db_url)
     (_, message), = summary.errors
     assert expected in message
@@ -272,14 +272,14 @@ def test_wrong_data_is_quarantined_with_what_was_expected(tmp_path, db_url, name
 def test_an_allowed_unit_can_be_added_in_the_configuration(tmp_path, db_url, monkeypatch):
     (tmp_path / "rackqc.toml").write_text('[units]\nmm = ["in"]\n')
     monkeypatch.setenv("RACKQC_CONFIG", str(tmp_path / "rackqc.toml"))
-    box = inbox_with(tmp_path, HOSTILE / "inch_stroke.csv")
+    box = inbox_with(tmp_path, hostile("inch_stroke.csv", tmp_path / "corpus"))
     (_, message), = run_ingest(box, tmp_path / "data", db_url).errors
     # Allowed now, the inch stroke is 1905 mm: beyond any bench (and any rack of the product).
     assert "1905 mm (declared in in) is beyond what a bench measures" in message
 
 
 def test_an_unknown_characteristic_is_a_warning_in_the_summary_and_the_log(tmp_path, db_url):
-    box = inbox_with(tmp_path, HOSTILE / "unknown_key.dfq")
+    box = inbox_with(tmp_path, hostile("unknown_key.dfq", tmp_path / "corpus"))
     summary = run_ingest(box, tmp_path / "data", db_url)
     assert summary.exit_code == 0
     warning, = summary.warnings
@@ -295,7 +295,7 @@ def test_a_product_file_with_a_known_id_is_a_new_revision_with_history(tmp_path,
     box = inbox_with(tmp_path)
     data = tmp_path / "data"
     run_ingest(box, data, db_url)
-    shutil.copy(HOSTILE / "RP7-M20_revised.toml", box / "RP7-M20.toml")
+    shutil.copy(hostile("RP7-M20_revised.toml", tmp_path / "corpus"), box / "RP7-M20.toml")
     summary = run_ingest(box, data, db_url)
     assert summary.exit_code == 0
     warning, = summary.warnings
@@ -320,7 +320,8 @@ def test_a_product_file_with_a_known_id_is_a_new_revision_with_history(tmp_path,
 
 
 def test_a_gear_set_of_another_product_than_its_rack_is_refused(tmp_path, db_url):
-    box = inbox_with(tmp_path, HOSTILE / "RP9-M20.toml", *CMM, HOSTILE / "wrong_product.csv")
+    corpus = tmp_path / "corpus"
+    box = inbox_with(tmp_path, hostile("RP9-M20.toml", corpus), *CMM, hostile("wrong_product.csv", corpus))
     summary = run_ingest(box, tmp_path / "data", db_url)
     (path, message), = summary.errors
     assert Path(path).name == "wrong_product.csv"
@@ -332,7 +333,7 @@ def test_the_same_measurement_with_other_line_ends_is_a_duplicate(tmp_path, db_u
     data = tmp_path / "data"
     run_ingest(box, data, db_url)
     before = row_counts(db_url)
-    shutil.copy(HOSTILE / "lf_duplicate.dfq", box / "CMM1_20261130_a_resent.dfq")
+    shutil.copy(hostile("lf_duplicate.dfq", tmp_path / "corpus"), box / "CMM1_20261130_a_resent.dfq")
     summary = run_ingest(box, data, db_url)
     assert summary.exit_code == 0 and "is a duplicate of the report from" in summary.warnings[0]
     after = row_counts(db_url)
