@@ -6,6 +6,8 @@
 # Run it on an otherwise idle machine: wall times measure whatever else shares the cores.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+# The benchmarks write each inbox a moment before ingesting it: no settle time (rackqc.config, docs/ingest.md).
+export RACKQC_SETTLE_S=0
 # The first Python that has rackqc's dependencies: $PYTHON, the checkout's .venv, the active venv, python3.
 PY="${PYTHON:-}"
 for candidate in .venv/bin/python "${VIRTUAL_ENV:-.venv}/bin/python" python3; do
