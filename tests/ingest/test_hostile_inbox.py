@@ -372,7 +372,7 @@ def with_serial(serial: str) -> str:
 def test_files_no_reader_foresaw_get_a_message_with_file_and_line(tmp_path, db_url, name, content, expected):
     box = inbox_with(tmp_path)
     (box / name).write_text(content())
-    (path, message), = run_ingest(box, tmp_path / "data", db_url).errors
+    (_, message), = run_ingest(box, tmp_path / "data", db_url).errors
     assert message.startswith(f"{box / name}: {expected}")
     assert "reader failed" not in message and len(message) < 400
 

@@ -16,9 +16,9 @@ from pathlib import Path
 
 import numpy as np
 
-from rackqc.domain.errors import ReadError
 from rackqc.config import Settings
 from rackqc.domain.channels import CHANNELS
+from rackqc.domain.errors import ReadError
 from rackqc.domain.limits import RATE_TOLERANCE, first_implausible, implausible, implausible_time
 from rackqc.domain.records import BENCH_TESTS, CHANNEL_UNITS, BenchMeta, BenchRun
 from rackqc.pipeline.ingest.strokes import channel_location, sample_location, split_strokes, unwrap_pinion_angle

@@ -164,9 +164,9 @@ def materialise_links(inbox: Path) -> list[Path]:
     for path in entries(inbox):
         if not (path.is_symlink() and path.is_file()):
             continue
-        with tempfile.NamedTemporaryFile(dir=path.parent, prefix=".link-", delete=False) as copy:
-            with open(path, "rb") as source:
-                shutil.copyfileobj(source, copy)
+        with tempfile.NamedTemporaryFile(dir=path.parent, prefix=".link-", delete=False) as copy, \
+                open(path, "rb") as source:
+            shutil.copyfileobj(source, copy)
         os.replace(copy.name, path)          # the link goes, the bytes stay, in one rename
         replaced.append(path)
     return replaced

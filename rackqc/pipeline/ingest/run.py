@@ -42,8 +42,17 @@ from rackqc.domain.records import BenchRun, CmmReport
 from rackqc.pipeline.faults import storage_fault
 from rackqc.pipeline.ingest import write as store
 from rackqc.pipeline.ingest.filing import ERROR_SUFFIX, Destinations, destination, move, settle_waiting
-from rackqc.pipeline.ingest.inbox import (InboxItem, changed_since_seen, entries, fingerprint, materialise_links, refusal, scan, settled,
-                                          sha256_of)
+from rackqc.pipeline.ingest.inbox import (
+    InboxItem,
+    changed_since_seen,
+    entries,
+    fingerprint,
+    materialise_links,
+    refusal,
+    scan,
+    settled,
+    sha256_of,
+)
 from rackqc.pipeline.ingest.readers import registry
 from rackqc.pipeline.ingest.safety import inbox_lock, refuse_store_inside
 from rackqc.pipeline.parallel import process_pool, windowed_map
@@ -76,6 +85,7 @@ class IngestSummary:
     waiting: list[str] = field(default_factory=list)
     settling: list[str] = field(default_factory=list)   # files changed within the settle time: the next run
     warnings: list[str] = field(default_factory=list)   # doubted, not refused: each names its file
+
     @property
     def exit_code(self) -> int:
         return EXIT_QUARANTINED if self.counts[QUARANTINED] else 0
@@ -126,8 +136,10 @@ def _ingest_locked(inbox, sessions, series, dest, on_file, keymap, on_scan, work
     hashed = []
     for item in items:
         sha = fingerprint(item.path)
-        # Written to while it was hashed: still arriving, the next run takes it.
-        settling.append(item) if changed_since_seen(item) else hashed.append((item, sha))
+        if changed_since_seen(item):        # written to while it was hashed: still arriving, the next run takes it
+            settling.append(item)
+        else:
+            hashed.append((item, sha))
     summary = IngestSummary(settling=[str(item.path) for item in settling])
     done = _already_ingested(sessions, [sha for _, sha in hashed])
     todo = []
