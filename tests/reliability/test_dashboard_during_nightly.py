@@ -6,7 +6,7 @@ gear-set page: its CMM report, bench runs, their Parquet samples and stored
 predictions), loads the latest selection (the Statistics page) and fetches the
 pages through the Flask test client. Every gear set seen must be complete;
 files are committed one transaction each, CMM reports before bench files
-(rackqc.pipeline.ingest.inbox.ORDER), and Parquet files are in place before the rows
+(each reader's order, rackqc.pipeline.ingest.readers), and Parquet files are in place before the rows
 that name them, so a reader can never see half a gear set.
 """
 
