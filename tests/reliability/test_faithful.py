@@ -19,6 +19,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from nptdms import ChannelObject, GroupObject, RootObject, TdmsFile, TdmsWriter
 
+from rackqc.domain.channels import CHANNELS
 from rackqc.domain.channels import TDMS_GROUP as GROUP
 
 from corruptfiles import FORMATS
@@ -108,7 +109,10 @@ def test_a_changed_tdms_sample_is_stored_as_written(data, tmp_path_factory):
     channels = [c for c in source[GROUP].channels() if c.name in ("Rack roll", "Yoke position", "Rack force")]
     target = data.draw(st.sampled_from(channels))
     index = data.draw(st.integers(0, len(target) - 1))
-    value = data.draw(st.floats(-1e6, 1e6, allow_nan=False))
+    column = {"Rack roll": "rack_roll", "Yoke position": "yoke_position", "Rack force": "rack_force"}[target.name]
+    # Any value a bench can measure (beyond its range the file's unit is wrong: refused, docs/ingest.md).
+    limit = CHANNELS[column].bench_range
+    value = data.draw(st.floats(-limit, limit, allow_nan=False))
     path = tmp_path_factory.mktemp("tdms") / example.name
     with TdmsWriter(path) as writer:
         objects = [RootObject(source.properties), GroupObject(GROUP)]
@@ -119,7 +123,6 @@ def test_a_changed_tdms_sample_is_stored_as_written(data, tmp_path_factory):
             objects.append(ChannelObject(GROUP, channel.name, samples, properties=channel.properties))
         writer.write_segment(objects)
     before, after = FORMATS["bench_tdms"].reader(example).data, FORMATS["bench_tdms"].reader(path).data
-    column = {"Rack roll": "rack_roll", "Yoke position": "yoke_position", "Rack force": "rack_force"}[target.name]
     assert after[column].iloc[index] == value            # the file's units are the canonical ones
     after.loc[index, column] = before.loc[index, column]
     assert after.equals(before)

@@ -69,9 +69,10 @@ def _night(inbox: Path, data: Path, url: str) -> None:
     assert done.returncode == 0, done.stderr.decode()[-2000:]
 
 
-def _kill_when(command: list[str], ready, rng: random.Random, timeout: float = 120) -> str | None:
-    """Start ``command``, SIGKILL it a random instant after ``ready(stages_done)``; the stage it died in,
-    or None if it finished first. ``stages_done``: the stages whose summary line it has printed."""
+def _kill_when(command: list[str], ready, rng: random.Random, timeout: float = 120) -> set[str] | None:
+    """Start ``command``, SIGKILL it a random instant after ``ready(stages_done)``; the stages it had
+    finished when it died, or None if it finished first. ``stages_done``: the stages whose summary
+    line it has printed."""
     proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     printed: list[str] = []
     reader = threading.Thread(target=lambda: printed.extend(proc.stderr), daemon=True)
@@ -80,14 +81,13 @@ def _kill_when(command: list[str], ready, rng: random.Random, timeout: float = 1
     while proc.poll() is None and not ready(_done(printed)) and time.monotonic() < deadline:
         time.sleep(0.002)
     time.sleep(rng.uniform(0.0, 0.02))
-    stage = None
+    done = None
     if proc.poll() is None:
         done = _done(printed)      # read before the kill: a line printed after it was never printed
         os.kill(proc.pid, signal.SIGKILL)
-        stage = next((s for s in STAGES if s not in done), None)
     proc.wait()
     reader.join(5)
-    return stage
+    return done
 
 
 def _done(printed: list[str]) -> set[str]:
@@ -122,7 +122,8 @@ def test_nightly_killed_in_every_stage_then_rerun_equals_uninterrupted(plant, sq
             ready = lambda done: count(data / "series" / "predictions", "*.parquet") >= fraction * n_predictions  # noqa: E731
         else:
             ready = lambda done: "compute" in done  # noqa: E731
-        landed.append(_kill_when(cli("nightly", str(inbox), "--data", str(data), "--db", url), ready, rng))
+        done = _kill_when(cli("nightly", str(inbox), "--data", str(data), "--db", url), ready, rng)
+        landed.append(None if done is None else next((s for s in STAGES if s not in done), None))
     _night(inbox, data, url)
 
     print(f"kills landed in: {landed}")   # docs/reliability.md quotes these (pytest -s)
@@ -152,7 +153,7 @@ def test_diagnose_all_killed_anywhere_leaves_the_store_untouched(sqlite_night, t
     for delay in (0.3, 1.0, 2.0):    # seconds after start: imports, reading the store, diagnosing
         at = time.monotonic()
         if _kill_when(cli("diagnose", "--all", "--data", str(data), "--db", url),
-                      lambda: time.monotonic() - at >= delay, rng):
+                      lambda done: time.monotonic() - at >= delay, rng) is not None:
             kills += 1
         assert _snapshot(data) == files and store_dump(url, [inbox, data]) == before
     done = subprocess.run(cli("diagnose", "--all", "--json", "--data", str(data), "--db", url), capture_output=True)
