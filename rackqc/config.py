@@ -23,6 +23,23 @@ DEFAULT_DATA_DIR = "rackqc-data"
 #: Overridden in rackqc.toml, for every CMM or per CMM name (the report's machine):
 #: ``[cmm_uncertainty] PITCH = 1.0`` and ``[cmm_uncertainty.CMM-03] HELIX = 0.003``.
 CMM_UNCERTAINTY = {"HELIX": 0.002, "PRESS": 0.012, "PITCH": 0.8, "OVERBALL": 0.0016}
+#: Seconds a file must stay unmodified before it is ingested: a station's slowest write of one
+#: file pauses well under this, and the night is hours long. ``RACKQC_SETTLE_S=0`` for tests.
+DEFAULT_SETTLE_S = 5.0
+#: What the ingester does with a symbolic link in the inbox: refuse it unread, or copy its bytes in.
+SYMLINK_POLICIES = ("refuse", "copy")
+#: Unit spellings the bench readers accept, per canonical unit code (rackqc.domain.channels): pint
+#: knows any unit of the right dimension (inch, furlong), so an allow-list keeps a file in a unit
+#: no plant bench writes from being converted silently. ``[units]`` in rackqc.toml adds spellings.
+DEFAULT_UNITS: dict[str, tuple[str, ...]] = {
+    "s": ("s", "ms"),
+    "mm": ("mm", "m"),
+    "deg": ("deg", "°", "rad", "arcmin", "mrad"),
+    "um": ("um", "µm", "μm", "mm"),      # the micro sign and the Greek mu look alike
+    "N": ("N", "kN"),
+    "N*m": ("N*m", "Nm", "N·m"),
+}
+_KEYS = ("data_dir", "db", "characteristics", "cmm_uncertainty", "settle_s", "symlinks", "units")
 
 
 @dataclass(frozen=True)
@@ -37,6 +54,12 @@ class Settings:
     def cmm_uncertainty(self, machine: str | None = None) -> dict[str, float]:
         """U (k = 2) per characteristic kind of the CMM ``machine``: defaults, the file's, the machine's."""
         return cmm_uncertainty_of(self.cmm_uncertainty_table, machine)
+    #: Seconds a file must be unmodified before it is ingested (``settle_s``, ``RACKQC_SETTLE_S``).
+    settle_s: float = DEFAULT_SETTLE_S
+    #: ``refuse`` (default) or ``copy``: what a symbolic link in the inbox becomes (``symlinks``).
+    symlinks: str = "refuse"
+    #: Canonical unit code -> the spellings a bench file may declare (:data:`DEFAULT_UNITS` and ``[units]``).
+    units: dict[str, tuple[str, ...]] = field(default_factory=lambda: dict(DEFAULT_UNITS))
 
     @property
     def series_root(self) -> Path:
@@ -65,8 +88,38 @@ class Settings:
         resolved = Path(data_dir if data_dir is not None else DEFAULT_DATA_DIR).expanduser().absolute()
 
         db = db or os.environ.get("RACKQC_DB") or file.get("db") or f"sqlite:///{resolved / 'rackqc.sqlite'}"
+        settle = os.environ.get("RACKQC_SETTLE_S") or file.get("settle_s", DEFAULT_SETTLE_S)
         return cls(data_dir=resolved, db_url=db, characteristics=dict(file.get("characteristics", {})),
+                   settle_s=_settle_s(settle, config_file), symlinks=_symlinks(file.get("symlinks", "refuse"),
+                                                                              config_file),
+                   units=_units(file.get("units", {}), config_file),
                    cmm_uncertainty_table=_uncertainty_table(config_file, file.get("cmm_uncertainty", {})))
+
+
+def _settle_s(value, source: Path) -> float:
+    try:
+        seconds = float(value)
+    except (TypeError, ValueError):
+        seconds = -1.0
+    if not seconds >= 0:
+        raise ValueError(f"{source} or RACKQC_SETTLE_S: settle_s {value!r} (expected seconds, a number >= 0)")
+    return seconds
+
+
+def _units(extra, source: Path) -> dict[str, tuple[str, ...]]:
+    """The default allow-list with the spellings of ``[units]`` added (``mm = ["in"]``)."""
+    if not isinstance(extra, dict) or not all(
+            key in DEFAULT_UNITS and isinstance(v, list) and all(isinstance(u, str) for u in v)
+            for key, v in extra.items()):
+        raise ValueError(f"{source}: [units] {extra!r} (expected a list of unit spellings per canonical unit, "
+                         f"e.g. mm = [\"in\"]; canonical units: {', '.join(DEFAULT_UNITS)})")
+    return {unit: spellings + tuple(extra.get(unit, ())) for unit, spellings in DEFAULT_UNITS.items()}
+
+
+def _symlinks(value, source: Path) -> str:
+    if value not in SYMLINK_POLICIES:
+        raise ValueError(f"{source}: symlinks {value!r} (expected one of {', '.join(SYMLINK_POLICIES)})")
+    return value
 
 
 def _read_toml(path: Path) -> dict:
@@ -74,11 +127,10 @@ def _read_toml(path: Path) -> dict:
         return {}
     with path.open("rb") as f:
         data = tomllib.load(f)
-    unknown = set(data) - {"data_dir", "db", "characteristics", "cmm_uncertainty"}
+    unknown = set(data) - set(_KEYS)
     if unknown:
         # A typo such as ``data-dir`` would otherwise silently fall back to the default folder.
-        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)} "
-                         "(expected data_dir, db, characteristics, cmm_uncertainty)")
+        raise ValueError(f"{path}: unknown key(s) {sorted(unknown)} (expected {', '.join(_KEYS)})")
     return data
 
 

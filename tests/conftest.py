@@ -22,6 +22,11 @@ from rackqc.db.engine import make_engine, session_factory, upgrade
 
 PG_URL_VAR = "RACKQC_TEST_PG_URL"
 
+# Tests write their inbox files a moment before ingesting them: no settle time (rackqc.config) for
+# the whole session, session fixtures and the commands tests start included; a test of the settle
+# time sets its own.
+os.environ["RACKQC_SETTLE_S"] = "0"
+
 
 def _in_ci() -> bool:
     return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")

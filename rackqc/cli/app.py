@@ -18,7 +18,7 @@ import typer
 from rackqc.cli import tolerance as tolerance_command
 from rackqc.cli.console import print_summary, say
 from rackqc.cli.errors import Mistake, require_store, tell_plainly
-from rackqc.cli.options import DaskOpt, DataOpt, DbOpt, progress
+from rackqc.cli.options import DaskOpt, DataOpt, DbOpt, SettleOpt, progress
 
 app = typer.Typer(help="Predict, check and understand the quality of rack-and-pinion steering gears.",
                   no_args_is_help=True, add_completion=False)
@@ -27,12 +27,12 @@ COMMANDS_GROUP = "rackqc.commands"
 
 @app.command()
 def ingest(inbox: Path = typer.Argument(..., exists=True, file_okay=False, help="Folder the plant delivers to."),
-           data: Optional[Path] = DataOpt, db: Optional[str] = DbOpt) -> None:
+           data: Optional[Path] = DataOpt, db: Optional[str] = DbOpt, settle: Optional[float] = SettleOpt) -> None:
     """Ingest every file in INBOX; exit 0 if all went in, 3 if some were quarantined."""
     from rackqc.pipeline.stages import run_ingest
 
     with _storage_errors():
-        summary = run_ingest(inbox, data, db, progress)
+        summary = run_ingest(inbox, data, db, progress, settle_s=settle)
     print_summary(summary)
     raise typer.Exit(summary.exit_code)
 
@@ -48,6 +48,7 @@ class ModelChoice(str, Enum):
 @app.command()
 def nightly(inbox: Path = typer.Argument(..., exists=True, file_okay=False),
             data: Optional[Path] = DataOpt, db: Optional[str] = DbOpt, dask: Optional[str] = DaskOpt,
+            settle: Optional[float] = SettleOpt,
             model: Optional[ModelChoice] = typer.Option(None, "--model",
                                                         help="Model to predict with (default: all, both models; "
                                                              "analytical skips the multibody one).")) -> None:
@@ -56,7 +57,7 @@ def nightly(inbox: Path = typer.Argument(..., exists=True, file_okay=False),
 
     with _cluster_errors(), _storage_errors():
         raise typer.Exit(run_nightly(inbox, data, db, progress, dask, on_summary=print_summary,
-                                     model=model.value if model else None))
+                                     model=model.value if model else None, settle_s=settle))
 
 
 @app.command()

@@ -38,6 +38,11 @@ def print_summary(summary) -> None:
             say(message, "quarantined", "red")
         for path in summary.waiting:
             say(f"{path}: companion file whose report has not arrived", "waiting", "yellow")
+        for path in summary.settling:
+            say(f"{path}: changed within the settle time, still being written? The next run takes it", "settling",
+                "yellow")
+        for message in summary.warnings:
+            say(message, "warning", "yellow")
         counts = ", ".join(f"{n} {what}" for what, n in sorted(summary.counts.items())) or "no files"
         say(f"ingest: {counts}")
     elif isinstance(summary, ComputeSummary):

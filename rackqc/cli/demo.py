@@ -22,4 +22,5 @@ def run_demo(data: Path, progress: Callable[[], Progress] | None = None,
         shutil.rmtree(inbox)
     shutil.copytree(DEMO_PLANT / "inbox", inbox)
     restore_report_times(inbox, json.loads((DEMO_PLANT / "truth.json").read_text(encoding="utf-8")))
-    return run_nightly(inbox, data, None, progress, on_summary=on_summary)
+    # The files were copied here, whole, a moment ago: nothing is still being written.
+    return run_nightly(inbox, data, None, progress, on_summary=on_summary, settle_s=0)

@@ -33,3 +33,7 @@ def progress() -> Progress:
     multibody compute of a day's runs takes minutes)."""
     return Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
                     TimeElapsedColumn(), TextColumn("left"), TimeRemainingColumn(), console=err, transient=False)
+
+SettleOpt = typer.Option(None, "--settle", min=0.0, envvar="RACKQC_SETTLE_S",
+                         help="Seconds a file must stay unmodified before it is ingested (default: settle_s of "
+                              "rackqc.toml, 5 s); 0 ingests at once.")

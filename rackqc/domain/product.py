@@ -65,6 +65,12 @@ class Limits(_Section):
     roll_pp_max_deg: float = Field(gt=0, le=MAX_MAGNITUDE)
     iso1328_grade_max: int = Field(ge=1, le=11)
 
+    @field_validator("rack_force_N", "pinion_torque_Nm", mode="before")
+    @classmethod
+    def _band_as_tuple(cls, band):
+        # TOML and JSON have arrays, not tuples; strict validation of a file would refuse the list.
+        return tuple(band) if isinstance(band, list) else band
+
     @field_validator("rack_force_N", "pinion_torque_Nm")
     @classmethod
     def _band_ordered(cls, band: tuple[float, float]) -> tuple[float, float]:
@@ -106,19 +112,35 @@ def parse_product(text: str, source: str = "<string>") -> Product:
     """Parse and validate the TOML text of a product design file."""
     try:
         raw = tomllib.loads(text)
+    except RecursionError:
+        # tomllib recurses per nested array or inline table; Python's limit ends it, not the file.
+        raise ReadError(source, f"line {_deepest_line(text)}", "arrays or tables nested too deep to read",
+                        "a product design, nested a few levels at most") from None
     except tomllib.TOMLDecodeError as exc:
         # Python 3.11's TOMLDecodeError carries the position only in its text: "(at line 3, column 7)".
         found = re.search(r"line (\d+)", str(exc))
         raise ReadError(source, f"line {found.group(1)}" if found else "TOML", str(exc),
                         "a valid TOML document") from exc
     try:
-        return Product.model_validate(raw)
+        # Strict: a file saying teeth = true or "2.0" is wrong, not 1 tooth or 2 mm (issue 16, item 6).
+        return Product.model_validate(raw, strict=True)
     except ValidationError as exc:
         err = exc.errors()[0]
         key = ".".join(str(p) for p in err["loc"])
         found = err.get("input")
         problem = f"{err['msg']}" + ("" if err["type"] == "missing" else f", found {found!r}")
         raise ReadError(source, f"key '{key}'", problem, _expectation(err)) from exc
+
+
+def _deepest_line(text: str) -> int:
+    """1-based line where bracket nesting is deepest (strings not told apart: only for the message)."""
+    depth = deepest = line = at = 0
+    for ch in text:
+        line += ch == "\n"
+        depth += (ch in "[{") - (ch in "]}")
+        if depth > deepest:
+            deepest, at = depth, line
+    return at + 1
 
 
 def _expectation(err: dict) -> str:

@@ -67,12 +67,25 @@ def storage_fault(exc: BaseException) -> StorageFault | None:
         state = getattr(exc, "sqlstate", None)
         if state in _PG_STATES:
             return StorageFault(_PG_STATES[state], str(exc).strip().splitlines()[0])
+        if _unreachable(exc):
+            return StorageFault("the database cannot be reached", str(exc).strip().splitlines()[0])
         if isinstance(exc, sqlite3.OperationalError):
             reason = next((r for t, r in _SQLITE_TEXTS.items() if t in str(exc)), None)
             if reason:
                 return StorageFault(reason, f"SQLite: {exc}")
         exc = getattr(exc, "orig", None) or exc.__cause__ or exc.__context__
     return None
+
+
+#: What a database driver says when no server answers (psycopg, libpq): no fault of any file.
+_UNREACHABLE_TEXTS = ("connection refused", "could not connect", "connection failed", "could not translate host name",
+                      "timeout expired", "no route to host", "name or service not known")
+
+
+def _unreachable(exc: BaseException) -> bool:
+    module = type(exc).__module__
+    return (type(exc).__name__ == "OperationalError" and module.startswith("psycopg")
+            and any(t in str(exc).lower() for t in _UNREACHABLE_TEXTS))
 
 
 def describe(db_url: str, data_dir: Path) -> str:
@@ -97,6 +110,9 @@ def storage_faults(where: str, folder: Path | None = None, then: str | None = No
         fault = storage_fault(exc)
         if fault is None:
             raise
+        if isinstance(fault, InboxRefused):
+            # Nothing was started: the clean-ups would remove what another ingester of this inbox is writing.
+            raise fault from exc
         if folder is not None and _read_only(folder):
             fault = StorageFault("read-only file system", fault.detail)
         for cleanup in reversed(cleanups):
@@ -127,3 +143,22 @@ def remove_unreferenced_predictions(engine, series_root: Path) -> list[Path]:
             path.unlink(missing_ok=True)
             removed.append(path)
     return removed
+
+
+class InboxRefused(StorageFault):
+    """The ingester will not start on this inbox; nothing was read or moved, the files wait.
+
+    A :class:`StorageFault` so that every caller that already stops cleanly on one (the stages'
+    guard, the command line's exit 5) stops on this too, with its message and no traceback.
+    """
+
+    def __init__(self, message: str):
+        self.message = message
+        RuntimeError.__init__(self, message)
+        self.reason, self.detail, self.where, self.then = message, "", None, None
+
+    def __reduce__(self):
+        return InboxRefused, (self.message,)
+
+    def at(self, where: str, then: str | None = None) -> InboxRefused:
+        return self

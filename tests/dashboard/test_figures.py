@@ -250,3 +250,16 @@ def test_plant_words_and_units_come_from_the_one_table():
     assert figures.unit("um") == "µm" and figures.unit("yoke") == "µm" and figures.unit("N*m") == "N·m"
     assert compound_symbol("um/s") == "µm/s"
     assert shown(40.7815, 0.01) == "40.78" and shown(None, 0.1) == "—" and rounded(0.013200000000000003, 1e-4) == 0.0132
+
+
+def test_a_serial_holding_html_is_plain_text_in_a_title():
+    """Issue 16, item 8: a rack serial with <a href=...> became a live link in a plot title."""
+    from rackqc.dashboard.figures import flag_totals_figure, plain_text
+
+    hostile = "<a href='https://evil.example'>RK26-1</a> & <b>co</b>"
+    counts = pd.DataFrame({"check_name": ["roll_pp"], "status": ["pass"], "n": [3]})
+    fig = flag_totals_figure(counts, f"flags of {hostile}")
+    assert "<a" not in fig.layout.title.text and "<b>" not in fig.layout.title.text
+    assert fig.layout.title.text == "flags of " + plain_text(hostile)
+    assert plain_text(hostile) == ("&lt;a href='https://evil.example'&gt;RK26-1&lt;/a&gt; &amp; "
+                                   "&lt;b&gt;co&lt;/b&gt;")

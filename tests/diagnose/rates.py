@@ -67,7 +67,7 @@ def main(argv=None) -> None:
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--only", default="", help="scenarios whose name contains this")
     args = ap.parse_args(argv)
-    print(f"| scenario | gear sets | catalogue effect wrongly concluded | its finding | floors within ±20 % |")
+    print("| scenario | gear sets | catalogue effect wrongly concluded | its finding | floors within ±20 % |")
     print("| --- | --- | --- | --- | --- |")
     for name, plant in SCENARIOS:
         if args.only not in name:

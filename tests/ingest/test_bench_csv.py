@@ -116,10 +116,12 @@ def test_canonical_file_unchanged_and_magnitudes_agree_across_stations():
     arcmin = read_bench_csv(RACK_ARCMIN).data
     for column in ("rack_position", "rack_roll", "yoke_position", "rack_force"):
         np.testing.assert_array_equal(deg[column], raw[column])
-    # same gear design, same bench: after conversion the two files look alike
-    for column, rel in (("rack_force", 0.05), ("yoke_position", 1.0), ("rack_roll", 1.0)):
+    # Same gear design, same bench: after conversion the two files' mean magnitudes agree within a
+    # factor (measured: force 1.0001, yoke 1.35, roll 1.06); a conversion missed or applied twice is
+    # off by 60 (arcmin) or 1000 (mm, kN). The former rel=1.0 held for any two positive numbers.
+    for column, factor in (("rack_force", 1.05), ("yoke_position", 2.0), ("rack_roll", 2.0)):
         a, b = np.abs(deg[column]).mean(), np.abs(arcmin[column]).mean()
-        assert abs(a - b) <= rel * max(a, b), column
+        assert max(a, b) / min(a, b) <= factor, (column, a, b)
     assert np.abs(arcmin["rack_force"]).mean() == pytest.approx(165, rel=0.05)
     assert np.abs(arcmin["rack_roll"]).max() < 0.1
 
@@ -377,7 +379,12 @@ def test_huge_values_are_a_corrupt_file_not_a_measurement(tmp_path):
         read_bench_csv(write(tmp_path, lines))
 
 
-def test_values_up_to_the_bound_pass(tmp_path):
-    lines = edit_cell(lines_of(RACK_DEG), 100, 5, "1e9")
+def test_values_up_to_the_bench_range_pass_and_beyond_it_are_another_unit(tmp_path):
+    # Issue 16, item 6: a value no bench measures means the column's unit is not the one it says.
+    lines = edit_cell(lines_of(RACK_DEG), 100, 5, "50000")
     data = read_bench_csv(write(tmp_path, lines)).data
-    assert data["rack_force"][100 - FIRST_DATA_LINE] == 1e9
+    assert data["rack_force"][100 - FIRST_DATA_LINE] == 50_000
+    lines = edit_cell(lines_of(RACK_DEG), 100, 5, "50001")
+    with pytest.raises(ReadError, match=r"line 100, column 'rack_force': 50001 N \(declared in N\) is beyond what a "
+                                        r"bench measures \(expected \|rack force\| ≤ 50000 N"):
+        read_bench_csv(write(tmp_path, lines))

@@ -37,15 +37,24 @@ from sqlalchemy.orm import Session, sessionmaker
 from rackqc.db import models
 from rackqc.db.series import SeriesStore, run_key
 from rackqc.domain.errors import ReadError
-from rackqc.domain.product import read_product
+from rackqc.domain.product import Product
+from rackqc.domain.records import BenchRun, CmmReport
 from rackqc.pipeline.faults import storage_fault
 from rackqc.pipeline.ingest import write as store
-from rackqc.pipeline.ingest.bench_csv import read_bench_csv
-from rackqc.pipeline.ingest.bench_tdms import read_bench_tdms
-from rackqc.pipeline.ingest.calypso import read_calypso
-from rackqc.pipeline.ingest.dfq import read_dfq
-from rackqc.pipeline.ingest.filing import Destinations, destination, move, settle_waiting
-from rackqc.pipeline.ingest.inbox import InboxItem, scan, sha256_of
+from rackqc.pipeline.ingest.filing import ERROR_SUFFIX, Destinations, destination, move, settle_waiting
+from rackqc.pipeline.ingest.inbox import (
+    InboxItem,
+    changed_since_seen,
+    entries,
+    fingerprint,
+    materialise_links,
+    refusal,
+    scan,
+    settled,
+    sha256_of,
+)
+from rackqc.pipeline.ingest.readers import registry
+from rackqc.pipeline.ingest.safety import inbox_lock, refuse_store_inside
 from rackqc.pipeline.parallel import process_pool, windowed_map
 
 __all__ = ["BATCH", "Destinations", "EXIT_QUARANTINED", "IngestSummary", "ingest_inbox"]
@@ -74,6 +83,8 @@ class IngestSummary:
     counts: Counter = field(default_factory=Counter)
     errors: list[tuple[str, str]] = field(default_factory=list)   # (file, message)
     waiting: list[str] = field(default_factory=list)
+    settling: list[str] = field(default_factory=list)   # files changed within the settle time: the next run
+    warnings: list[str] = field(default_factory=list)   # doubted, not refused: each names its file
 
     @property
     def exit_code(self) -> int:
@@ -89,27 +100,50 @@ class _Prepared:
     series_path: str | None = None
     bench: dict | None = None          # a bench run's row (store.bench_values)
     error: str | None = None
+    warnings: list[str] = field(default_factory=list)   # what the store doubted (write.py), for the log
+    travel_mm: float | None = None     # a bench run's rack travel, checked against its product's
 
 
 def ingest_inbox(inbox: Path, sessions: sessionmaker[Session], series: SeriesStore, dest: Destinations,
                  on_file: Callable[[Path, str], None] | None = None, keymap=None,
-                 on_scan: Callable[[int], None] | None = None, workers: int | None = None) -> IngestSummary:
+                 on_scan: Callable[[int], None] | None = None, workers: int | None = None,
+                 settle_s: float = 0.0, copy_links: bool = False) -> IngestSummary:
     """Ingest every file below ``inbox``; ``on_scan(n_files)`` then ``on_file(path, outcome)`` report progress.
 
     Reading and writing samples, the CPU-bound part, runs in ``workers`` processes
     (default: one per core); the main process alone talks to the database and
-    commits the files one by one, in inbox order.
+    commits the files one by one, in inbox order. ``settle_s``: a file changed less
+    than this many seconds ago is left for the next run (still being written).
+    ``copy_links``: a link to a file is replaced by its bytes (else refused unread).
+    Raises :class:`~rackqc.pipeline.faults.InboxRefused` if the store lies inside the
+    inbox or another ingester holds the inbox.
     """
     inbox = Path(inbox)
+    refuse_store_inside(inbox, [series.root, dest.archive, dest.quarantine, *_database_files(sessions)])
+    with inbox_lock(inbox):
+        return _ingest_locked(inbox, sessions, series, dest, on_file, keymap, on_scan, workers, settle_s, copy_links)
+
+
+def _ingest_locked(inbox, sessions, series, dest, on_file, keymap, on_scan, workers, settle_s,
+                   copy_links) -> IngestSummary:
     series.remove_stale_temporaries()          # what writers killed mid-file left
+    if copy_links:
+        materialise_links(inbox)
     items, waiting = scan(inbox)
+    items, settling = settled(items, settle_s)
     if on_scan:
         on_scan(len(items))
-    summary = IngestSummary()
-    shas = [sha256_of(item.path) for item in items]
-    done = _already_ingested(sessions, shas)
+    hashed = []
+    for item in items:
+        sha = fingerprint(item.path)
+        if changed_since_seen(item):        # written to while it was hashed: still arriving, the next run takes it
+            settling.append(item)
+        else:
+            hashed.append((item, sha))
+    summary = IngestSummary(settling=[str(item.path) for item in settling])
+    done = _already_ingested(sessions, [sha for _, sha in hashed])
     todo = []
-    for item, sha in zip(items, shas):
+    for item, sha in hashed:
         if sha in done:
             move(item, inbox, dest.archive)            # finishes a run killed after its commit
             _report(summary, item, SKIPPED, None, on_file)
@@ -119,10 +153,19 @@ def ingest_inbox(inbox: Path, sessions: sessionmaker[Session], series: SeriesSto
     with _executor(workers, len(todo)) as pool:
         results = zip(todo, windowed_map(pool, prepare, todo, WINDOW, chunksize=2))
         while batch := list(islice(results, BATCH)):
-            for item, outcome, error in _ingest_batch(batch, inbox, sessions, series, dest):
+            for item, outcome, error, warnings in _ingest_batch(batch, inbox, sessions, series, dest):
+                summary.warnings += warnings
                 _report(summary, item, outcome, error, on_file)
     summary.waiting = [str(p) for p in settle_waiting(waiting, inbox, dest)]
     return summary
+
+
+def _database_files(sessions) -> list[Path]:
+    """The SQLite file (and its -wal, -shm) the sessions write; none for a server database."""
+    url = sessions.kw["bind"].url
+    if url.get_backend_name() != "sqlite" or not url.database or url.database == ":memory:":
+        return []
+    return [Path(url.database + suffix) for suffix in ("", "-wal", "-shm")]
 
 
 def _ingest_batch(batch: list, inbox: Path, sessions, series: SeriesStore, dest: Destinations) -> list:
@@ -141,12 +184,13 @@ def _ingest_batch(batch: list, inbox: Path, sessions, series: SeriesStore, dest:
             target = destination(item.path, inbox, dest.quarantine, sha)
             if not _quarantine(item, sha, prepared, error, target, sessions, series):
                 outcome, error, target = SKIPPED, None, archived   # another ingester stored it meanwhile
-        decided.append((item, outcome, error, target))
-    for item, outcome, error, target in decided:
+        decided.append((item, outcome, error, target, prepared))
+    for item, outcome, error, target, _ in decided:
         move(item, inbox, dest.quarantine if outcome == QUARANTINED else dest.archive, target)
         if outcome == QUARANTINED:
-            target.with_name(target.name + ".error.txt").write_text(error + "\n", encoding="utf-8")
-    return [(item, outcome, error) for item, outcome, error, _ in decided]
+            target.with_name(target.name + ERROR_SUFFIX).write_text(error + "\n", encoding="utf-8")
+    return [(item, outcome, error, prepared.warnings if outcome == INGESTED else [])
+            for item, outcome, error, _, prepared in decided]
 
 
 def _prepare(job: tuple[InboxItem, str], series_root: Path, keymap) -> _Prepared:
@@ -154,13 +198,17 @@ def _prepare(job: tuple[InboxItem, str], series_root: Path, keymap) -> _Prepared
     item, sha = job
     prepared = _Prepared(started=datetime.now())
     try:
+        if item.refused is not None:
+            raise ReadError(item.path, "file", f"'{item.path.name}' {item.refused}; it was not read",
+                            "a regular file (links are copied in only with symlinks = \"copy\" in rackqc.toml)")
         if item.kind is None:
             raise ReadError(item.path, "file name", f"no reader for '{item.path.name}'",
-                            "a .dfq, *_chr.txt, .tdms, .csv or <product>.toml file")
+                            f"a file a reader claims: {registry().expected()}")
         record = _read(item, keymap)
-        if item.kind in ("bench_csv", "bench_tdms"):
+        if isinstance(record, BenchRun):
             prepared.series_path = _write_samples(SeriesStore(series_root), record, sha, durable=False)
             prepared.bench = store.bench_values(record)
+            prepared.travel_mm = store.travel_mm(record)
             # The samples are stored: the database writer needs the header only, and sending the
             # samples back to it cost it as much time as a file's SQL.
             record = replace(record, columns={})
@@ -199,7 +247,11 @@ def _store(item: InboxItem, sha: str, prepared: _Prepared, archived: Path, sessi
                 log_id = _log_row(conn, item, sha, prepared.started, INGESTED, None, archived)
                 if log_id is None:
                     return False
-                _store_record(conn, item, prepared, log_id, series, sha)
+                prepared.warnings = _store_record(conn, item, prepared, log_id, series, sha)
+                if prepared.warnings:
+                    earlier = conn.scalar(select(_LOG.c.warnings).where(_LOG.c.id == log_id))
+                    conn.execute(_LOG_UPDATE, {"log_id": log_id,
+                                               "warnings": "\n".join(filter(None, [earlier, *prepared.warnings]))})
             return True
         except IntegrityError:
             if attempt == _ATTEMPTS - 1:
@@ -208,19 +260,24 @@ def _store(item: InboxItem, sha: str, prepared: _Prepared, archived: Path, sessi
 
 
 def _store_record(conn: Connection, item: InboxItem, prepared: _Prepared, log_id: int, series: SeriesStore,
-                  sha: str) -> None:
+                  sha: str) -> list[str]:
+    """Store the record by its type; returns the warnings for the ingest log."""
     record = prepared.record
-    if item.kind == "product":
-        store.store_product(conn, record, log_id)
-    elif item.kind in ("dfq", "calypso"):
-        store.store_cmm(conn, record, log_id, str(item.path))
-    else:
+    if isinstance(record, Product):
+        return store.store_product(conn, record, log_id)
+    if isinstance(record, CmmReport):
+        return store.store_cmm(conn, record, log_id, str(item.path))
+    if isinstance(record, BenchRun):
         store.pair_gear_set(conn, record)
+        store.check_travel(conn, record, prepared.travel_mm)
         if not series.exists(prepared.series_path):
             # Another ingester quarantined the same content and removed the samples (we hold the lock
             # now); the worker kept no samples, so the file (still in the inbox) is read again.
             _write_samples(series, _read(item, keymap=None), sha, durable=True)
         store.store_bench(conn, prepared.bench, log_id, prepared.series_path)
+        return []
+    raise ReadError(item.path, f"reader '{item.kind}'", f"returned a {type(record).__name__}",
+                    "a Product, CmmReport or BenchRun (rackqc.pipeline.ingest.readers)")
 
 
 def _quarantine(item: InboxItem, sha: str, prepared: _Prepared, message: str, target: Path, sessions,
@@ -238,11 +295,7 @@ def _quarantine(item: InboxItem, sha: str, prepared: _Prepared, message: str, ta
 
 
 def _read(item: InboxItem, keymap):
-    if item.kind in ("dfq", "calypso"):
-        reader = read_dfq if item.kind == "dfq" else read_calypso
-        return reader(item.path, keymap=keymap)
-    readers = {"product": read_product, "bench_csv": read_bench_csv, "bench_tdms": read_bench_tdms}
-    return readers[item.kind](item.path)
+    return registry().by_kind(item.kind).read(item.path, keymap=keymap)
 
 
 def _message(path: Path, exc: Exception) -> str:
@@ -257,11 +310,22 @@ def _message(path: Path, exc: Exception) -> str:
     if fault is not None:
         raise fault from exc
     first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
-    return f"{path}: internal error {type(exc).__name__}: {first}"
+    where = _line_of(exc)
+    return (f"{path}: {where}: the reader failed on this file ({type(exc).__name__}: {first[:200]}) "
+            f"(expected a file the reader can parse; the file is kept in quarantine, report this message)")
+
+
+def _line_of(exc: Exception) -> str:
+    """Where in the file a reader's unforeseen failure was, if the exception says (csv, TOML, JSON do)."""
+    for attribute in ("line_num", "lineno"):
+        if isinstance(getattr(exc, attribute, None), int):
+            return f"line {getattr(exc, attribute)}"
+    return "line unknown"
 
 
 _LOG = models.IngestLog.__table__
-_LOG_BY_SHA = select(_LOG.c.id, _LOG.c.status).where(_LOG.c.sha256 == bindparam("sha"))
+_LOG_BY_SHA = select(_LOG.c.id, _LOG.c.status, _LOG.c.error, _LOG.c.finished_at, _LOG.c.warnings).where(
+    _LOG.c.sha256 == bindparam("sha"))
 _LOG_INSERT = insert(_LOG).returning(_LOG.c.id)
 _LOG_UPDATE = update(_LOG).where(_LOG.c.id == bindparam("log_id"))
 
@@ -272,11 +336,15 @@ def _log_row(conn: Connection, item: InboxItem, sha: str, started: datetime, sta
     known = conn.execute(_LOG_BY_SHA, {"sha": sha}).first()
     if known is not None and known.status == INGESTED:
         return None
-    values = dict(file_name=item.path.name, size_bytes=item.path.stat().st_size, kind=item.kind, status=status,
+    values = dict(file_name=item.path.name, size_bytes=item.path.lstat().st_size, kind=item.kind, status=status,
                   error=error, stored_as=str(stored_as), started_at=started, finished_at=datetime.now())
     if known is None:
         return conn.scalar(_LOG_INSERT, {"sha256": sha, **values})
-    conn.execute(_LOG_UPDATE, {"log_id": known.id, **values})
+    # The row is the content's, whatever became of it; its earlier quarantines stay in its history.
+    history = [known.warnings] if known.warnings else []
+    if known.error:
+        history.append(f"quarantined until {known.finished_at:%Y-%m-%d %H:%M:%S}: {known.error}")
+    conn.execute(_LOG_UPDATE, {"log_id": known.id, **values, "warnings": "\n".join(history) or None})
     return known.id
 
 
@@ -331,7 +399,7 @@ def remove_uncommitted_samples(inbox: Path, sessions, series_root: Path) -> list
     files still in the inbox say which samples were this run's; those a committed bench run
     names stay. Reading the store works on a full disk and on a read-only database.
     """
-    prefixes = {sha256_of(p)[:12] for p in Path(inbox).rglob("*") if p.is_file()}
+    prefixes = {sha256_of(p)[:12] for p in entries(Path(inbox)) if refusal(p) is None}
     with sessions() as session:
         committed = set(session.scalars(select(models.BenchRun.series_path)))
     removed = []
