@@ -26,7 +26,8 @@ class Ran:
 
 def rackqc(*args: str, cwd: Path | None = None, env: dict | None = None, timeout: float = 300) -> Ran:
     """``rackqc ARGS`` in a fresh process, 100 columns wide, no store configured but what ARGS say."""
-    environ = {k: v for k, v in os.environ.items() if not k.startswith("RACKQC_")}
+    # RACKQC_SETTLE_S stays (tests/conftest.py: the suite's files are whole when they are ingested).
+    environ = {k: v for k, v in os.environ.items() if not k.startswith("RACKQC_") or k == "RACKQC_SETTLE_S"}
     environ.update({"COLUMNS": "100", **(env or {})})
     done = subprocess.run([sys.executable, "-m", "rackqc.cli", *args], capture_output=True, text=True,
                           cwd=cwd, env=environ, timeout=timeout)
