@@ -21,7 +21,7 @@ from rackqc.dashboard.auth import Auth, check_bind, install
 from rackqc.dashboard.cache import SessionCache, background_manager
 from rackqc.dashboard.context import CACHE_KEY, STORE_KEY
 from rackqc.dashboard.export import csv_download
-from rackqc.dashboard.security import install_headers
+from rackqc.dashboard.security import install_headers, refuse_malformed_callbacks
 from rackqc.read.database import Store
 
 PAGES = Path(__file__).resolve().parent / "pages"
@@ -56,6 +56,7 @@ def create_app(settings: Settings, auth: Auth | None = None, cache_dir: str | Pa
     app.server.config[STORE_KEY] = store
     app.server.config[CACHE_KEY] = SessionCache(cache_dir)
     install_headers(app.server)
+    refuse_malformed_callbacks(app.server)
     if auth is not None:
         install(app.server, auth)
     app.layout = lambda: _shell(store)

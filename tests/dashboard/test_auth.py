@@ -139,3 +139,15 @@ def test_every_response_carries_the_security_headers(app_with):
         assert headers["X-Frame-Options"] == "DENY" and headers["X-Content-Type-Options"] == "nosniff"
         assert "frame-ancestors 'none'" in headers["Content-Security-Policy"]
         assert "default-src 'self'" in headers["Content-Security-Policy"]
+
+
+@pytest.mark.parametrize("body", [b"not json", b"[1, 2]", b'{"inputs": []}', b'{"output": "x.children", "inputs": 3}',
+                                  b'{"output": "x.children", "inputs": [{"value": 1}]}',
+                                  b'{"output": "x.children", "inputs": [], "state": {"a": 1}}'])
+def test_a_malformed_callback_request_is_a_400_with_one_plain_line_not_a_500(app_with, body):
+    # Issue 16, item 8: hand-made callback bodies reached Dash and came back as bare HTTP 500s.
+    answer = app_with(None).post("/_dash-update-component", data=body, content_type="application/json")
+    assert answer.status_code == 400
+    text = answer.get_data(as_text=True)
+    assert text.startswith("malformed callback request: ") and text.count("\n") == 1 and "Traceback" not in text
+    assert answer.headers["X-Frame-Options"] == "DENY"
