@@ -18,15 +18,13 @@ from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 
-import pandas as pd
 from sqlalchemy import select
 from sqlalchemy.orm import Session, aliased
 
 from rackqc.db import models
+from rackqc.db.reports import geometry_values
 from rackqc.domain.product import Product
 from rackqc.physics.geometry import RackGeometry
-
-_CMM_COLUMNS = ("kind", "space", "value", "nominal", "attribute")
 
 
 @dataclass(frozen=True)
@@ -90,7 +88,4 @@ def input_hash(run: RunInput, design: dict | None, version_config: dict, model_r
 def load_report(session: Session, report_id: int, product: Product) -> tuple[models.CmmReport, RackGeometry]:
     """A CMM report's head and the rack geometry the models read from its values."""
     head = session.get(models.CmmReport, report_id)
-    CV = models.CmmValue
-    rows = session.execute(select(*(getattr(CV, c) for c in _CMM_COLUMNS)).where(CV.report_id == report_id))
-    values = pd.DataFrame(rows.all(), columns=list(_CMM_COLUMNS))
-    return head, RackGeometry.from_cmm(values, product)
+    return head, RackGeometry.from_cmm(geometry_values(session, report_id), product)

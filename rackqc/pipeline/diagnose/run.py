@@ -33,6 +33,7 @@ from sqlalchemy import Connection, Engine, delete, insert, select
 from rackqc.config import cmm_uncertainty_of
 from rackqc.db import models as m
 from rackqc.db.engine import read_only_engine, session_factory
+from rackqc.db.reports import geometry_values
 from rackqc.db.series import SeriesStore
 from rackqc.domain.channels import CHANNELS, PREDICTED, RECORDED, BenchTest
 from rackqc.domain.kinematics import Kinematics
@@ -51,7 +52,6 @@ TEST = BenchTest.RACK_DRIVE.value
 POOL_FROM = 40
 #: Ids per IN (...) list: far below SQLite's and PostgreSQL's limits on bound parameters.
 IN_CHUNK = 500
-_CMM_COLUMNS = ("kind", "space", "value", "nominal", "attribute")
 
 
 def channel_columns() -> dict[str, tuple[str, str]]:
@@ -299,9 +299,7 @@ def _where(task: GearSetTask, job: Job) -> str:
 def _rack(conn: Connection, report_id: int | None, product: Product) -> RackGeometry:
     if report_id is None:
         raise ValueError("the baseline names no CMM report")
-    CV = m.CmmValue
-    values = _frame(conn, select(*(getattr(CV, c) for c in _CMM_COLUMNS)).where(CV.report_id == report_id))
-    return RackGeometry.from_cmm(values, product)
+    return RackGeometry.from_cmm(geometry_values(conn, report_id), product)
 
 
 # --- where the gear sets are diagnosed, and the one writer -------------------------------------
