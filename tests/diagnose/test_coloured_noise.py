@@ -48,3 +48,15 @@ def test_slow_sensor_drift_below_the_white_noise_is_not_taken_for_an_effect(tmp_
     claimed = [(c.gear_set, d.missing) for c in cases
                for d in [diagnose(c.run, c.product, c.rack, c.prediction())] if d.missing]
     assert len(claimed) <= 1, f"seed {seed}: {claimed}"
+
+
+@pytest.mark.parametrize("phi", [0.0, 0.3, 0.9, 0.999])
+def test_the_ar1_smoothing_is_the_recursive_filter(phi):
+    """Equal to scipy's lfilter (which the diagnosis does not import: scipy.signal costs ~0.7 s),
+    also over series long enough that φ⁻ᵏ would overflow without the blocks."""
+    from scipy.signal import lfilter
+
+    from rackqc.pipeline.diagnose.coloured import ar1_smoothing
+
+    f = np.random.default_rng(1).normal(size=7_000)
+    np.testing.assert_allclose(ar1_smoothing(f, phi), lfilter([1.0], [1.0, -phi], f), rtol=1e-9, atol=1e-9)

@@ -24,7 +24,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.signal import lfilter
 
 LAGS = (5, 50)
 #: Coloured noise smaller than this share of the white noise's variance is not worth the name.
@@ -71,7 +70,29 @@ def inflation(contribution: np.ndarray, noise: ColouredNoise, sigma_white: float
     if ff <= 0:
         return 1.0
     # R f = forward + backward exponential smoothing − f (the diagonal counted twice).
-    forward = lfilter([1.0], [1.0, -noise.phi], f)
-    backward = lfilter([1.0], [1.0, -noise.phi], f[::-1])[::-1]
+    forward = ar1_smoothing(f, noise.phi)
+    backward = ar1_smoothing(f[::-1], noise.phi)[::-1]
     frf = float(f @ (forward + backward - f))
     return 1.0 + (noise.sigma / sigma_white) ** 2 * frf / ff
+
+
+def ar1_smoothing(f: np.ndarray, phi: float) -> np.ndarray:
+    """The AR(1) filter 1 / (1 − φ z⁻¹): y[t] = f[t] + φ y[t−1], y[−1] = 0, for 0 ≤ φ < 1.
+
+    What ``scipy.signal.lfilter([1], [1, -phi], f)`` computes, written here because
+    importing scipy.signal costs a command 0.5–0.9 s (it imports scipy.stats). Within a
+    block, y[k] = φᵏ (Σⱼ≤ₖ f[j] φ⁻ʲ + φ y[−1]), a cumulative sum; blocks are short enough
+    that φ⁻ᵏ stays below e²⁰⁰, and each block carries the last y into the next.
+    """
+    f = np.asarray(f, float)
+    if phi <= 0.0:
+        return f.copy()
+    block = max(1, int(200.0 / -np.log(phi)))
+    y = np.empty_like(f)
+    carry = 0.0
+    for start in range(0, f.size, block):
+        segment = f[start:start + block]
+        decay = phi ** np.arange(segment.size)
+        y[start:start + segment.size] = decay * (np.cumsum(segment / decay) + phi * carry)
+        carry = y[start + segment.size - 1]
+    return y
