@@ -8,11 +8,15 @@
    for 250 days by default (``--sets``), written straight into SQLite by the dashboard
    benchmark's ``large_store`` (two bench runs, a rack and a CMM report each; the last
    night's gear sets with the CMM values and series of the committed demo plant). S is
-   one of that night's gear sets. Limit 2 s. Where the time goes is then measured part
-   by part in one more fresh process: the interpreter (``python -c pass``), the imports,
-   the queries that pick the gear set (its runs, its CMM report and values, stored
-   predictions) and the diagnosis (the analytical baseline and the effect fits); what
-   the command takes beyond them is argument parsing and printing.
+   one of that night's gear sets, diagnosed by the nightly diagnosis stage as every
+   night's are. Limit 2 s, for both ways the command answers:
+   - the morning's case: the night's stored diagnosis, current for these inputs, read back;
+   - ``--recompute`` (also what a ``--plugin`` or a store without the night's diagnosis
+     takes): the diagnosis computed now. Where its time goes is then measured part by part
+     in one more fresh process: the interpreter (``python -c pass``), the imports, the
+     queries that pick the gear set (its runs, its CMM report and values, stored
+     predictions) and the diagnosis (the analytical baseline and the effect fits); what the
+     command takes beyond them is argument parsing and printing.
 3. ``rackqc list`` (gear sets, those that failed, racks, days) on the same store: timed,
    no limit set.
 
@@ -111,6 +115,7 @@ def main() -> None:
           f"{'within' if worst_wall <= HELP_LIMIT_S else 'OVER'} the limit in wall time")
 
     from rackqc.cli.demo import run_demo
+    from rackqc.pipeline.stages import run_diagnose_stage
 
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
@@ -124,12 +129,19 @@ def main() -> None:
         finally:
             os.chdir(cwd)
         serial = f"GS-{args.sets - 1:07d}"
-        total, total_cpu = rackqc("diagnose", "--serial", serial, "--data", str(data), repeat=args.repeat)
+        run_diagnose_stage(data, None, [serial], workers=1)
+        stored, stored_cpu = rackqc("diagnose", "--serial", serial, "--data", str(data), repeat=args.repeat)
+        total, total_cpu = rackqc("diagnose", "--serial", serial, "--recompute", "--data", str(data),
+                                  repeat=args.repeat)
         listed = {what: rackqc("list", *what.split(), "--data", str(data), repeat=args.repeat)
                   for what in ("gear-sets", "gear-sets --verdict fail", "racks", "days")}
         shares = json.loads(subprocess.run([sys.executable, "-c", _SHARES, str(data), serial], check=True,
                                            capture_output=True, text=True, env=_env()).stdout)
-    print(f"rackqc diagnose --serial {serial} on {args.sets} gear sets: wall {total:.3f} s, CPU {total_cpu:.3f} s; "
+    print(f"rackqc diagnose --serial {serial} on {args.sets} gear sets, the night's stored diagnosis: wall "
+          f"{stored:.3f} s, CPU {stored_cpu:.3f} s; ratio to {DIAGNOSE_LIMIT_S:g} s: wall {stored / DIAGNOSE_LIMIT_S:.2f}, "
+          f"CPU {stored_cpu / DIAGNOSE_LIMIT_S:.2f} -> {'within' if stored <= DIAGNOSE_LIMIT_S else 'OVER'} the limit "
+          "in wall time")
+    print(f"rackqc diagnose --serial {serial} --recompute: wall {total:.3f} s, CPU {total_cpu:.3f} s; "
           f"ratio to {DIAGNOSE_LIMIT_S:g} s: wall {total / DIAGNOSE_LIMIT_S:.2f}, CPU {total_cpu / DIAGNOSE_LIMIT_S:.2f} "
           f"-> {'within' if total <= DIAGNOSE_LIMIT_S else 'OVER'} the limit in wall time")
     # The shares are wall times of one other process, so they are scaled to add up to its total.

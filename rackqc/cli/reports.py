@@ -104,19 +104,24 @@ def run_effects_list(plugins: list[Path] | None = None) -> list[dict]:
 
 
 def run_diagnose(serial: str, data: Path | None, db: str | None, model: str = "analytical", as_json: bool = False,
-                 plugins: list[Path] | None = None) -> dict:
-    """``rackqc diagnose --serial``: the diagnosis of the gear set's latest rack-drive run;
-    --json prints exactly :func:`rackqc.read.explain.contract` on stdout. Raises NotInStore."""
+                 plugins: list[Path] | None = None, recompute: bool = False) -> dict:
+    """``rackqc diagnose --serial``: the diagnosis of the gear set's latest rack-drive run, the one
+    the nightly stage stored if it is current (unless ``plugins`` or ``recompute``); --json prints
+    exactly :func:`rackqc.read.explain.contract` on stdout. Raises NotInStore."""
     from rackqc.read.explain import contract, diagnose_serial, open_read_only
 
     store = open_read_only(data, db)
     try:
-        result = diagnose_serial(store, serial, model, plugins)
+        result = diagnose_serial(store, serial, model, plugins, recompute)
     finally:
         store.engine.dispose()
     report = contract(result.report)
     stored = result.baseline_source == "stored"
-    say(f"baseline: {model} prediction {'stored by the compute stage' if stored else 'computed now (none stored)'}")
+    if result.stored_at is not None:
+        say(f"diagnosis: stored by the nightly diagnosis stage on {result.stored_at:%Y-%m-%d %H:%M} for these "
+            "inputs (--recompute diagnoses again)")
+    else:
+        say(f"baseline: {model} prediction {'stored by the compute stage' if stored else 'computed now (none stored)'}")
     if as_json:
         print(json.dumps(report, ensure_ascii=False, indent=2))
     else:

@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import os
 from dataclasses import dataclass
+from datetime import datetime
 from functools import lru_cache
 from pathlib import Path
 from typing import Callable, Iterable, Sequence
@@ -70,10 +71,12 @@ def _bound(value) -> str:
 
 @dataclass(frozen=True)
 class GearSetDiagnosis:
-    """One gear set's diagnosis and where its baseline came from (``stored`` or ``computed``)."""
+    """One gear set's diagnosis and where its baseline came from (``stored`` or ``computed``);
+    ``stored_at``: when the nightly diagnosis stage stored it, None if it was computed now."""
 
     report: dict
     baseline_source: str
+    stored_at: datetime | None = None
 
 
 def contract(report: dict) -> dict:
@@ -120,20 +123,54 @@ def stored_versions(store, run_id: int) -> set[str]:
 
 
 def diagnose_serial(store, serial: str, model: str = "analytical",
-                    plugins: Sequence[str | os.PathLike] | None = None) -> GearSetDiagnosis:
-    """``rackqc diagnose --serial``; :class:`~rackqc.read.gearset.NotInStore` for an unknown serial."""
+                    plugins: Sequence[str | os.PathLike] | None = None, recompute: bool = False) -> GearSetDiagnosis:
+    """``rackqc diagnose --serial``; :class:`~rackqc.read.gearset.NotInStore` for an unknown serial.
+
+    The nightly stage's stored diagnosis when it is current (:func:`current_stored_diagnosis`)
+    and neither ``plugins`` nor ``recompute`` ask for another; else the diagnosis is computed."""
     from rackqc.read import queries
     from rackqc.read.gearset import NotInStore, load_gear_set
 
     with store.connect() as conn:
         known = queries.gear_set(conn, (serial or "").strip()) is not None
+        stored = None if plugins or recompute or not known else current_stored_diagnosis(conn, store.settings,
+                                                                                          serial.strip(), model)
     if not known:
         raise NotInStore(f"No gear set '{serial}' in the store ({store.describe()}); check the serial "
-                         "(rackqc export and the dashboard's overview list the gear sets).")
+                         "(rackqc list names the gear sets).")
+    if stored is not None:
+        return stored
     view = load_gear_set(store, serial)
     if TEST not in view.runs:
         raise NotInStore(f"Gear set '{serial}' has no {TEST} run to diagnose.")
     return diagnose_view(view, model, plugins, stored_versions(store, view.runs[TEST].run_id), store.settings)
+
+
+def current_stored_diagnosis(conn, settings, serial: str, model: str) -> GearSetDiagnosis | None:
+    """The stored diagnosis of the gear set's latest rack-drive run against the stored baseline
+    ``model``, if it is current: its input hash is the one the diagnosis stage would compute now
+    (the baseline prediction's, the effects registered, the CMM's stated uncertainty in this
+    configuration, the rules' version; :mod:`rackqc.pipeline.diagnose.key`). None otherwise, or
+    for a store without the diagnosis tables. Reads four rows; imports no statistics."""
+    from rackqc.pipeline.diagnose.key import effects_fingerprint, input_hash
+    from rackqc.read.queries import has_diagnoses
+
+    if not has_diagnoses(conn):
+        return None
+    br, p, mv, d = m.BenchRun, m.Prediction, m.ModelVersion, m.Diagnosis
+    run_id = conn.execute(select(br.id).where(br.gear_set_serial == serial, br.test == TEST.value)
+                          .order_by(br.started_at.desc(), br.id.desc()).limit(1)).scalar()
+    prediction = conn.execute(select(p.model_version_id, p.input_hash, m.CmmReport.machine)
+                              .join(mv, mv.id == p.model_version_id)
+                              .outerjoin(m.CmmReport, m.CmmReport.id == p.cmm_report_id)
+                              .where(p.bench_run_id == run_id, mv.name == model, p.status == "ok")).first()
+    if run_id is None or prediction is None:
+        return None
+    digest = input_hash(prediction.input_hash, effects_fingerprint(), settings.cmm_uncertainty(prediction.machine))
+    row = conn.execute(select(d.report, d.computed_at).where(
+        d.gear_set_serial == serial, d.bench_run_id == run_id, d.model_version_id == prediction.model_version_id,
+        d.status == "ok", d.input_hash == digest)).first()
+    return None if row is None or row.report is None else GearSetDiagnosis(row.report, "stored", row.computed_at)
 
 
 def all_serials(store) -> list[str]:

@@ -86,9 +86,12 @@ def test_diagnose_json_names_the_hidden_runout(store, plant):
         assert report["channels"] and all(set(c) == set(CHANNEL_KEYS) for c in report["channels"].values())
         assert report["candidates"] and all(set(c) == set(CANDIDATE_KEYS) for c in report["candidates"])
         assert all(set(u) == set(UNEXPLAINED_KEYS) for u in report["unexplained"])
-        assert "stored by the compute stage" in result.stderr
+        assert "stored by the nightly diagnosis stage" in result.stderr     # the night's report, read back
         found.append(report["missing"][:1] == ["pinion_runout"])
     assert sum(found) > len(found) / 2, found
+    again = invoke("diagnose", "--serial", serial, "--json", "--recompute", *store)
+    assert again.exit_code == 0 and "stored by the compute stage" in again.stderr, again.output   # diagnosed now
+    assert json.loads(again.stdout)["missing"] == report["missing"]
 
 
 def test_diagnose_readable_summary_and_unknown_serial(store, plant):

@@ -58,10 +58,28 @@ def test_every_gear_set_has_the_read_sides_diagnosis_stored(diagnosis_store):
     assert set(stored["model_version"]) == {"analytical"} and set(stored["status"]) == {"ok"}
     store = _store(diagnosis_store)
     for row in stored.itertuples():
-        computed = diagnose_serial(store, row.gear_set_serial, "analytical")
-        assert computed.baseline_source == "stored"       # the same stored prediction, read back
+        computed = diagnose_serial(store, row.gear_set_serial, "analytical", recompute=True)
+        assert computed.baseline_source == "stored" and computed.stored_at is None   # diagnosed now
         _close(row.report, computed.report)
         assert Diagnosis.from_json(row.report).missing == tuple(row.missing)
+
+
+def test_the_command_reads_the_stored_diagnosis_while_its_inputs_are_current(diagnosis_store, tmp_path,
+                                                                             monkeypatch):
+    """``rackqc diagnose --serial`` answers from the night's row (no statistics imported) as long as
+    the hash of its inputs is the one the stage would compute now; a changed CMM uncertainty in the
+    configuration or a plug-in makes it diagnose again."""
+    serial = sorted(diagnosis_store.truth["gear_sets"])[0]
+    row = _stored(diagnosis_store, [serial]).iloc[0]
+    store = _store(diagnosis_store)
+    answer = diagnose_serial(store, serial, "analytical")
+    assert answer.stored_at is not None and answer.report == row.report
+    toml = tmp_path / "rackqc.toml"
+    toml.write_text("[cmm_uncertainty]\nHELIX = 0.009\n", encoding="utf-8")
+    monkeypatch.setenv("RACKQC_CONFIG", str(toml))
+    changed = _store(diagnosis_store)
+    assert changed.settings.cmm_uncertainty()["HELIX"] == 0.009
+    assert diagnose_serial(changed, serial, "analytical").stored_at is None
 
 
 def test_the_hidden_runout_is_stored_with_its_parameters(diagnosis_store):

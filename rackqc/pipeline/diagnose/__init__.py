@@ -18,21 +18,35 @@ Pure functions from data to data, one short module per step:
 The method, its assumptions and its limits: ``docs/diagnosis.md``.
 """
 
-from rackqc.domain.kinematics import mesh_phase
-from rackqc.pipeline.diagnose.diagnosis import ChannelReport, Diagnosis, diagnose
-from rackqc.pipeline.diagnose.domains import (
-    order_spectrum,
-    per_space,
-    stroke_difference,
-    synchronous_average,
-    time_spectrum,
-    time_trend,
-)
-from rackqc.pipeline.diagnose.noise import NoiseModel, sensor_noise
-from rackqc.pipeline.diagnose.population import PopulationSummary, diagnose_population
-from rackqc.pipeline.diagnose.residuals import raw_residuals, residuals
-from rackqc.pipeline.diagnose.rundata import RunData, from_bench_run
-from rackqc.pipeline.diagnose.validation import out_of_sample_error
+from importlib import import_module
+
+#: Public name -> the module that defines it. Loaded on first use (PEP 562), so that importing
+#: one step (``rackqc.pipeline.diagnose.key`` for a stored report's hash) does not import every
+#: step and scipy.optimize (0.4-0.9 s of a command's start).
+_WHERE = {
+    "mesh_phase": "rackqc.domain.kinematics",
+    "ChannelReport": ".diagnosis", "Diagnosis": ".diagnosis", "diagnose": ".diagnosis",
+    "order_spectrum": ".domains", "per_space": ".domains", "stroke_difference": ".domains",
+    "synchronous_average": ".domains", "time_spectrum": ".domains", "time_trend": ".domains",
+    "NoiseModel": ".noise", "sensor_noise": ".noise",
+    "PopulationSummary": ".population", "diagnose_population": ".population",
+    "raw_residuals": ".residuals", "residuals": ".residuals",
+    "RunData": ".rundata", "from_bench_run": ".rundata",
+    "out_of_sample_error": ".validation",
+}
+
+
+def __getattr__(name: str):
+    if name not in _WHERE:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(import_module(_WHERE[name], __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted([*globals(), *_WHERE])
+
 
 __all__ = [
     "ChannelReport", "Diagnosis", "NoiseModel", "PopulationSummary", "RunData", "diagnose", "diagnose_population",

@@ -18,8 +18,6 @@ never half. No file is written: the diagnoses live in SQL alone.
 
 from __future__ import annotations
 
-import hashlib
-import json
 from collections import Counter
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
@@ -40,11 +38,10 @@ from rackqc.domain.kinematics import Kinematics
 from rackqc.domain.product import Product, StoredDesignInvalid, stored_product
 from rackqc.physics.geometry import RackGeometry
 from rackqc.pipeline.diagnose.diagnosis import diagnose
+from rackqc.pipeline.diagnose.key import RULES_VERSION, effects_fingerprint, input_hash  # noqa: F401 (RULES_VERSION: the stage's)
 from rackqc.pipeline.diagnose.rundata import RunData, measured_channels, stored_run_data
 from rackqc.pipeline.parallel import executor, worker_count
 
-#: Part of every input hash: a change of the method or of this stage's rows makes everything due again.
-RULES_VERSION = "diagnosis-2"
 #: The run diagnosed: the rack drive has both strokes and every pinion angle (docs/diagnosis.md).
 TEST = BenchTest.RACK_DRIVE.value
 #: Gear sets from which ``workers=None`` starts a process pool: a worker's start and imports
@@ -189,22 +186,6 @@ def plan(conn: Connection, serials: Sequence[str] | None, summary: DiagnoseSumma
                                      designs.get(run.product_id), tuple(jobs)))
     stale = [i for key, (i, _h) in stored.items() if key not in backed]
     return tasks, stale
-
-
-def effects_fingerprint() -> list[str]:
-    """The effects a diagnosis chooses from, by name: a new plug-in makes every gear set due."""
-    from rackqc.effects.registry import available_effects
-
-    return sorted(available_effects())
-
-
-def input_hash(prediction_hash: str, effects: list[str], cmm_uncertainty: dict[str, float] | None = None) -> str:
-    """sha256 of what a stored diagnosis is a function of: its baseline prediction's inputs (which
-    name the report, the run, the design, the model version and the model's code), the effects,
-    the stated uncertainty of the CMM that measured the rack, and :data:`RULES_VERSION`."""
-    payload = json.dumps([RULES_VERSION, prediction_hash, effects, sorted((cmm_uncertainty or {}).items())],
-                         separators=(",", ":"))
-    return hashlib.sha256(payload.encode()).hexdigest()
 
 
 def _frame(conn: Connection, stmt) -> pd.DataFrame:
