@@ -73,8 +73,8 @@ def fit_model(problem: Problem, terms: Sequence[Term | str],
     nonlinear = [t for t in terms if not t.linear]
     if nonlinear:
         return _fit_nonlinear(layout, nonlinear, starts or {})
-    beta = _solve(layout.H, layout.g, layout)
-    return layout.result(beta, pseudo_inverse(layout.H))
+    inverse = pseudo_inverse(layout.H)
+    return layout.result(_solve(layout.H, layout.g, layout, inverse), inverse)
 
 
 def model_residuals(problem: Problem, fit: ModelFit) -> dict[str, np.ndarray]:
@@ -106,23 +106,35 @@ class _Layout:
         self.lower = np.concatenate([t.fit_lower for t in self.linear]) if k else np.zeros(0)
         self.upper = np.concatenate([t.fit_upper for t in self.linear]) if k else np.zeros(0)
         self.guess = np.concatenate([t.guess for t in self.linear]) if k else np.zeros(0)
-        # Per channel: coefficient of every Gram vector in the target (τ) and for each β (E).
+        # Per channel: the terms' blocks among the channel's Gram vectors. H and g are read off the Gram
+        # by index: a model's vectors are a few blocks of many, selected, never multiplied out.
         self.maps = {}
         self.H, self.g = np.zeros((k, k)), np.zeros(k)
         for c in problem.channels:
             gram = problem.gram(c)
             blocks = [(t, gram.block(t)) for t in self.linear if c in problem.touched(t)]
-            tau = np.zeros(gram.Gw.shape[0])
-            tau[0] = 1.0
-            E = np.zeros((gram.Gw.shape[0], k))
-            for t, s in blocks:
-                tau[s.start] = -1.0
-                E[s.start + 1:s.stop, self.slot[t]] = np.eye(s.stop - s.start - 1)
-            self.maps[c] = (tau, E)
+            self.maps[c] = blocks
             if blocks:
-                GE = gram.Gw @ E
-                self.H += E.T @ GE
-                self.g += GE.T @ tau
+                cols = np.concatenate([np.arange(s.start + 1, s.stop) for _, s in blocks])
+                slots = np.concatenate([np.arange(self.slot[t].start, self.slot[t].stop) for t, _ in blocks])
+                # The target τ: the residual (vector 0) minus every term's intercept.
+                targets = np.array([0] + [s.start for _, s in blocks])
+                signs = np.array([1.0] + [-1.0] * len(blocks))
+                self.H[np.ix_(slots, slots)] += gram.Gw[np.ix_(cols, cols)]
+                self.g[slots] += gram.Gw[np.ix_(cols, targets)] @ signs
+
+    def coefficients(self, channel: str, beta: np.ndarray) -> np.ndarray:
+        """a with Σ a_i v_i = residual − Σ terms (intercept + columns β) over the channel's Gram vectors."""
+        a = np.zeros(self.problem.gram(channel).Gw.shape[0])
+        a[0] = 1.0
+        for t, s in self.maps[channel]:
+            a[s.start] = -1.0
+            a[s.start + 1:s.stop] = -beta[self.slot[t]]
+        return a
+
+    def by_block(self, channel: str, a: np.ndarray) -> dict:
+        """``a`` as ChannelGram.combination weights: the residual's and the model's blocks only."""
+        return {None: a[:1]} | {t: a[s] for t, s in self.maps[channel]}
 
     def result(self, beta: np.ndarray, cov: np.ndarray, theta: np.ndarray = np.zeros(0),
                cov_nl: np.ndarray | None = None, white_nl: Mapping[str, np.ndarray] | None = None,
@@ -132,13 +144,12 @@ class _Layout:
         chi2, rss, offsets = {}, {}, {}
         for c in self.problem.channels:
             gram = self.problem.gram(c)
-            tau, E = self.maps[c]
-            a = tau - E @ beta
+            a = self.coefficients(c, beta)
             if white_nl and c in white_nl:
-                W = np.concatenate(gram.white, axis=1)
-                r = W @ a - white_nl[c]
+                weights = self.by_block(c, a)
+                r = gram.combination(weights) - white_nl[c]
                 chi2[c] = float(r @ r)
-                u = np.concatenate(gram.plain, axis=1) @ a - plain_nl[c]
+                u = gram.combination(weights, white=False) - plain_nl[c]
                 offsets[c] = gram.channel.whitener.offset(u)
                 rss[c] = float(np.sum((u - offsets[c]) ** 2))
             else:
@@ -163,12 +174,13 @@ class _Layout:
                         offsets)
 
 
-def _solve(H: np.ndarray, g: np.ndarray, layout: _Layout) -> np.ndarray:
-    """min βᵀHβ − 2gᵀβ inside the bounds; unobservable directions stay at the guesses."""
+def _solve(H: np.ndarray, g: np.ndarray, layout: _Layout, inverse: np.ndarray | None = None) -> np.ndarray:
+    """min βᵀHβ − 2gᵀβ inside the bounds; unobservable directions stay at the guesses.
+    ``inverse``: :func:`pseudo_inverse` of H when the caller has it already (it needs it for the covariance)."""
     if H.shape[0] == 0:
         return np.zeros(0)
     g0 = layout.guess
-    beta = g0 + pseudo_inverse(H) @ (g - H @ g0)
+    beta = g0 + (pseudo_inverse(H) if inverse is None else inverse) @ (g - H @ g0)
     if np.all((beta >= layout.lower) & (beta <= layout.upper)):
         return beta
     # Out of bounds: the same quadratic as least squares on a square-root factor R (RᵀR = H, Rᵀb = g),
@@ -196,15 +208,18 @@ def _fit_nonlinear(layout: _Layout, nonlinear: list[Term], starts: Mapping[str, 
     target = np.zeros(at)
     X = np.zeros((at, layout.k))
     for c in channels:
-        tau, E = layout.maps[c]
-        W = np.concatenate(problem.gram(c).white, axis=1)
-        target[segments[c]] = W @ tau
-        X[segments[c]] = W @ E
+        gram = problem.gram(c)
+        target[segments[c]] = gram.vectors(None)[:, 0]
+        for t, _ in layout.maps[c]:
+            white = gram.vectors(t)
+            target[segments[c]] -= white[:, 0]
+            X[segments[c], layout.slot[t]] = white[:, 1:]
     lo = np.concatenate([t.fit_lower for t in nonlinear])
     hi = np.concatenate([t.fit_upper for t in nonlinear])
     scale = np.concatenate([np.where(t.period > 0, t.period, t.upper - t.lower) / 4 for t in nonlinear])
     # Variable projection: the linear parameters are eliminated by projecting on X's column space.
-    A = pseudo_inverse(X.T @ X) if layout.k else None
+    XtX = X.T @ X
+    A = pseudo_inverse(XtX) if layout.k else None
 
     def white_nl(theta):
         out = np.zeros(at)
@@ -232,7 +247,7 @@ def _fit_nonlinear(layout: _Layout, nonlinear: list[Term], starts: Mapping[str, 
             best = found
     theta = best.x
     v = target - white_nl(theta)
-    beta = _solve(X.T @ X, X.T @ v, layout) if layout.k else np.zeros(0)
+    beta = _solve(XtX, X.T @ v, layout, A) if layout.k else np.zeros(0)
     if not np.all((beta >= layout.lower) & (beta <= layout.upper)):
         theta, beta = _polish(X, target, white_nl, layout, theta, beta, (lo, hi), scale)
     # Covariance of all parameters from the whitened Jacobian [∂ nonlinear, X].

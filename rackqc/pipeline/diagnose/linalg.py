@@ -22,6 +22,11 @@ def pseudo_inverse(H: np.ndarray) -> np.ndarray:
     pattern keeps the mean of its guesses tooth by tooth, whatever each
     tooth's weight.
     """
+    return pseudo_inverse_and_rank(H)[0]
+
+
+def pseudo_inverse_and_rank(H: np.ndarray) -> tuple[np.ndarray, int]:
+    """(:func:`pseudo_inverse`, :func:`scaled_rank`) of H from one eigen-decomposition."""
     d, w, V = scaled_eigh(H)
     keep = w > RCOND * max(w.max(initial=0.0), 0.0)
     M = (V[:, keep] / w[keep]) @ V[:, keep].T / np.outer(d, d)
@@ -29,7 +34,7 @@ def pseudo_inverse(H: np.ndarray) -> np.ndarray:
     if null.shape[1]:
         P = np.eye(len(d)) - null @ np.linalg.solve(null.T @ null, null.T)
         M = P @ M @ P.T
-    return M
+    return M, int(np.sum(keep))
 
 
 def scaled_rank(H: np.ndarray) -> int:

@@ -35,6 +35,7 @@ from functools import cached_property
 
 import numpy as np
 from scipy.optimize import minimize_scalar
+from scipy.sparse import csr_array
 
 from rackqc.domain.kinematics import tooth_pattern
 from rackqc.physics.interpolate import along_stroke
@@ -163,7 +164,7 @@ def profile(y: np.ndarray, B: np.ndarray, X: np.ndarray, restricted: bool,
     if upper is not None and upper < grid[-1]:
         # The same grid as unbounded below the bound, so a bound that does not bind changes nothing.
         grid = np.append(grid[grid < upper], max(upper, grid[0]))
-    values = [criterion(u) for u in grid]
+    values = criterion(grid)                    # the whole grid in one batched evaluation
     best = int(np.argmin(values))
     if best == 0:
         return min(values[0], criterion(-np.inf)), 0.0     # no per-space scatter to speak of
@@ -178,31 +179,55 @@ def criterion_at(y: np.ndarray, B: np.ndarray, X: np.ndarray, ratio: float, rest
     return criterion(math.log(ratio) if ratio > 0 else -np.inf)
 
 
+#: The last few bases' (eigenvalues, eigenvectors of BᵀB, sparse Bᵀ), by identity: one channel's B
+#: serves every likelihood of its diagnosis (blocks, floor, confirmation), hundreds of them.
+_EIGEN: dict[int, tuple] = {}
+EIGEN_CACHE = 8
+
+
+def _basis_eigen(B: np.ndarray) -> tuple[np.ndarray, np.ndarray, csr_array]:
+    """(d, U, Bᵀ) with BᵀB = U diag(d) Uᵀ, d clipped at 0; Bᵀ sparse (two nonzeros a sample)."""
+    hit = _EIGEN.get(id(B))
+    if hit is not None and hit[0] is B:
+        return hit[1]
+    d, U = np.linalg.eigh(B.T @ B) if B.shape[1] else (np.zeros(0), np.zeros((0, 0)))
+    value = (np.clip(d, 0.0, None), U, csr_array(B.T))
+    if len(_EIGEN) >= EIGEN_CACHE:
+        _EIGEN.pop(next(iter(_EIGEN)))
+    _EIGEN[id(B)] = (B, value)
+    return value
+
+
 def _criterion(y: np.ndarray, B: np.ndarray, X: np.ndarray, restricted: bool):
     """−2 log L as a function of log λ for y ~ N(Xβ, I + λBBᵀ), and the eigenvalues of BᵀB.
 
     Woodbury with BᵀB = U diag(d) Uᵀ keeps every evaluation at the size of the
     spaces and the structure columns: (I + λBᵀB)⁻¹ = U diag(1/(1 + λd)) Uᵀ.
     """
-    d, U = np.linalg.eigh(B.T @ B) if B.shape[1] else (np.zeros(0), np.zeros((0, 0)))
-    d = np.clip(d, 0.0, None)
-    UBX, UBy = U.T @ (B.T @ X), U.T @ (B.T @ y)
+    d, U, Bt = _basis_eigen(B)
+    UBX, UBy = U.T @ (Bt @ X), U.T @ (Bt @ y)
     XtX, Xty, yty = X.T @ X, X.T @ y, float(y @ y)
 
-    def minus_two_log_l(log_ratio: float) -> float:
-        lam = math.exp(log_ratio) if np.isfinite(log_ratio) else 0.0
-        w = lam / (1.0 + lam * d)
-        WX = UBX * w[:, None]
-        XVX = XtX - WX.T @ UBX
-        XVy = Xty - WX.T @ UBy
+    def minus_two_log_l(log_ratio):
+        """At one log λ (a float), or at each of an array of them (an array): batched, as the
+        grid of :func:`profile` is, the cost is a few calls instead of a few per point."""
+        u = np.atleast_1d(np.asarray(log_ratio, dtype=float))
+        lam = np.where(np.isfinite(u), np.exp(np.where(np.isfinite(u), u, 0.0)), 0.0)
+        w = lam[:, None] / (1.0 + lam[:, None] * d)                      # (points, spaces)
+        WX = UBX[None, :, :] * w[:, :, None]
+        XVX = XtX - np.swapaxes(WX, 1, 2) @ UBX
+        XVy = Xty - np.swapaxes(WX, 1, 2) @ UBy
         # One scaled eigen-decomposition serves the fixed effects' fit and (REML) their log-determinant;
         # the fixed effects may be collinear (a fitted bow lies in the cubic block).
-        scale, ev, V = scaled_eigh(XVX)
-        keep = ev > RCOND * ev.max()
-        proj = V[:, keep].T @ (XVy / scale)
-        value = float(np.log1p(lam * d).sum()) + yty - float(UBy * w @ UBy) - float(proj @ (proj / ev[keep]))
+        diag = np.diagonal(XVX, axis1=1, axis2=2)
+        scale = np.sqrt(np.where(diag > 0, diag, 1.0))
+        ev, V = np.linalg.eigh(XVX / (scale[:, :, None] * scale[:, None, :]))
+        keep = ev > RCOND * ev.max(axis=1, keepdims=True)
+        proj = (np.swapaxes(V, 1, 2) @ (XVy / scale)[:, :, None])[:, :, 0]
+        fitted = np.where(keep, proj * proj / np.where(keep, ev, 1.0), 0.0).sum(axis=1)
+        value = np.log1p(lam[:, None] * d).sum(axis=1) + yty - (UBy * w) @ UBy - fitted
         if restricted:
-            value += float(np.log(ev[keep]).sum() + 2 * np.log(scale[keep]).sum())
-        return value
+            value += np.where(keep, np.log(np.where(keep, ev, 1.0)) + 2 * np.log(scale), 0.0).sum(axis=1)
+        return value if np.ndim(log_ratio) else float(value[0])
 
     return minus_two_log_l, d

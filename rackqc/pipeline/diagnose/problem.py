@@ -13,6 +13,7 @@ import math
 import warnings
 import zlib
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Mapping
 
 import numpy as np
@@ -70,7 +71,8 @@ class Term:
     def name(self) -> str:
         return self.effect.name
 
-    @property
+    # The parameter vectors are read on every fit (hundreds a diagnosis): computed once, read-only.
+    @cached_property
     def parameters(self) -> tuple[Parameter, ...]:
         return tuple(self.effect.parameters)
 
@@ -78,31 +80,31 @@ class Term:
     def names(self) -> list[str]:
         return [p.name for p in self.parameters]
 
-    @property
+    @cached_property
     def lower(self) -> np.ndarray:
-        return np.array([p.lower for p in self.parameters], dtype=float)
+        return _frozen(np.array([p.lower for p in self.parameters], dtype=float))
 
-    @property
+    @cached_property
     def upper(self) -> np.ndarray:
-        return np.array([p.upper for p in self.parameters], dtype=float)
+        return _frozen(np.array([p.upper for p in self.parameters], dtype=float))
 
-    @property
+    @cached_property
     def guess(self) -> np.ndarray:
-        return np.clip([p.guess for p in self.parameters], self.lower, self.upper)
+        return _frozen(np.clip([p.guess for p in self.parameters], self.lower, self.upper))
 
-    @property
+    @cached_property
     def period(self) -> np.ndarray:
         """Per parameter: its period if it is a phase, else 0."""
-        return np.array([_period(p) for p in self.parameters])
+        return _frozen(np.array([_period(p) for p in self.parameters]))
 
-    @property
+    @cached_property
     def fit_lower(self) -> np.ndarray:
         """Bounds as the fit uses them: phases are periodic and unbounded."""
-        return np.where(self.period > 0, -np.inf, self.lower)
+        return _frozen(np.where(self.period > 0, -np.inf, self.lower))
 
-    @property
+    @cached_property
     def fit_upper(self) -> np.ndarray:
-        return np.where(self.period > 0, np.inf, self.upper)
+        return _frozen(np.where(self.period > 0, np.inf, self.upper))
 
     def linearized(self, values: np.ndarray) -> "Term":
         """This term as a linear one, tangent at ``values`` (exact for a linear term)."""
@@ -123,6 +125,11 @@ class Term:
 
     def as_dict(self, values: np.ndarray) -> dict[str, float]:
         return {n: float(v) for n, v in zip(self.names, values)}
+
+
+def _frozen(values: np.ndarray) -> np.ndarray:
+    values.flags.writeable = False
+    return values
 
 
 def _period(p: Parameter) -> float:
@@ -174,17 +181,22 @@ class ChannelGram:
 
     Whitened (for χ²) and plain (for the residual's sum of squares after the
     GLS offset), grown as terms are added, so a linear model of any set of
-    added terms is fitted from small matrices alone.
+    added terms is fitted from small matrices alone. The vectors live side by
+    side in arrays with room to grow (doubled when full), so adding a term copies
+    only its own columns, and a fit reads the few blocks it uses as views.
     """
 
     def __init__(self, channel: Channel):
         self.channel = channel
         self.n = channel.n
         y = channel.y[:, None]
-        self.white = [channel.whitener.whiten(y)]
-        self.plain = [y]
+        white = channel.whitener.whiten(y)
+        self._white = np.empty((white.shape[0], INITIAL_VECTORS))
+        self._plain = np.empty((self.n, INITIAL_VECTORS))
+        self._white[:, :1], self._plain[:, :1] = white, y
+        self.size = 1                            # vectors so far: the residual, then the terms' blocks
         self.index: dict = {None: slice(0, 1)}
-        self.Gw = self.white[0].T @ self.white[0]
+        self.Gw = white.T @ white
         self.Gp = y.T @ y
         self.sums = y.sum(axis=0)
         self.offsets = channel.whitener.nuisance(y)[0]
@@ -196,24 +208,47 @@ class ChannelGram:
             plain = np.column_stack([term.intercept[self.channel.name][rows],
                                      term.columns[self.channel.name][rows]])
             white = self.channel.whitener.whiten(plain)
-            self.Gw = _grow(self.Gw, np.concatenate(self.white, axis=1), white)
-            self.Gp = _grow(self.Gp, np.concatenate(self.plain, axis=1), plain)
+            self.Gw = _grow(self.Gw, self._white[:, :self.size], white)
+            self.Gp = _grow(self.Gp, self._plain[:, :self.size], plain)
             self.sums = np.concatenate([self.sums, plain.sum(axis=0)])
             self.offsets = np.concatenate([self.offsets, self.channel.whitener.nuisance(plain)[0]])
-            start = self.Gw.shape[0] - plain.shape[1]
-            self.index[term] = slice(start, start + plain.shape[1])
-            self.white.append(white)
-            self.plain.append(plain)
+            here = slice(self.size, self.size + plain.shape[1])
+            if here.stop > self._white.shape[1]:
+                room = max(2 * self._white.shape[1], here.stop)
+                self._white = _widened(self._white, room)
+                self._plain = _widened(self._plain, room)
+            self._white[:, here], self._plain[:, here] = white, plain
+            self.size = here.stop
+            self.index[term] = here
         return self.index[term]
 
-    def white_block(self, term: Term) -> np.ndarray:
-        s = self.block(term)
-        return np.concatenate(self.white, axis=1)[:, s]
+    def vectors(self, term: Term | None, white: bool = True) -> np.ndarray:
+        """The term's [intercept, columns] (None: the residual), whitened or plain; a view."""
+        return (self._white if white else self._plain)[:, self.block(term) if term is not None else slice(0, 1)]
+
+    def combination(self, weights: Mapping, white: bool = True) -> np.ndarray:
+        """Σ over blocks of block @ weight: ``weights`` maps a term (None: the residual) to the
+        coefficients of its [intercept, columns]; whitened vectors, or the plain ones."""
+        out = None
+        for term, a in weights.items():
+            part = self.vectors(term, white) @ a
+            out = part if out is None else out + part
+        return out
 
     def rss(self, a: np.ndarray) -> float:
         """Plain sum of squares of Σ a_i v_i minus its GLS offset."""
         o, total = float(self.offsets @ a), float(self.sums @ a)
         return float(a @ self.Gp @ a - 2 * o * total + self.n * o * o)
+
+
+#: Room for this many vectors when a channel's Gram is started (the residual and a dozen terms).
+INITIAL_VECTORS = 64
+
+
+def _widened(vectors: np.ndarray, columns: int) -> np.ndarray:
+    out = np.empty((vectors.shape[0], columns))
+    out[:, :vectors.shape[1]] = vectors
+    return out
 
 
 def _grow(G: np.ndarray, old: np.ndarray, new: np.ndarray) -> np.ndarray:

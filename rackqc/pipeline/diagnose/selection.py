@@ -44,7 +44,7 @@ from scipy.special import chdtri
 
 from rackqc.pipeline.diagnose.confirm import profiled_criterion
 from rackqc.pipeline.diagnose.fit import ModelFit, TermFit, fit_model
-from rackqc.pipeline.diagnose.linalg import pseudo_inverse, scaled_rank
+from rackqc.pipeline.diagnose.linalg import pseudo_inverse_and_rank
 from rackqc.pipeline.diagnose.problem import Problem
 
 DELTA_BIC_THRESHOLD = -10.0
@@ -216,8 +216,8 @@ def plausibility_problems(problem: Problem, name: str, fit: TermFit) -> list[str
     if amps:
         a = np.array([fit.params[term.parameters[i].name] for i in amps])
         cov = fit.cov[np.ix_(amps, amps)]
-        df = scaled_rank(cov)
-        wald = float(a @ pseudo_inverse(cov) @ a) if df else (math.inf if np.any(a) else 0.0)
+        inverse, df = pseudo_inverse_and_rank(cov) if cov.size else (cov, 0)
+        wald = float(a @ inverse @ a) if df else (math.inf if np.any(a) else 0.0)
         critical = float(chdtri(max(df, 1), AMPLITUDE_ALPHA))
         if not wald > critical:
             out.append(f"amplitude not significant (Wald χ² = {wald:.3g} ≤ {critical:.3g}, {df} dof)")
