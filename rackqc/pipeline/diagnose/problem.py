@@ -181,9 +181,10 @@ class ChannelGram:
 
     Whitened (for χ²) and plain (for the residual's sum of squares after the
     GLS offset), grown as terms are added, so a linear model of any set of
-    added terms is fitted from small matrices alone. The vectors live side by
-    side in arrays with room to grow (doubled when full), so adding a term copies
-    only its own columns, and a fit reads the few blocks it uses as views.
+    added terms is fitted from small matrices alone. The vectors are the rows of
+    arrays with room to grow (doubled when full), so adding a term copies only its
+    own vectors and multiplies the contiguous rows so far once; a fit reads the
+    few blocks it uses as views.
     """
 
     def __init__(self, channel: Channel):
@@ -191,9 +192,9 @@ class ChannelGram:
         self.n = channel.n
         y = channel.y[:, None]
         white = channel.whitener.whiten(y)
-        self._white = np.empty((white.shape[0], INITIAL_VECTORS))
-        self._plain = np.empty((self.n, INITIAL_VECTORS))
-        self._white[:, :1], self._plain[:, :1] = white, y
+        self._white = np.empty((INITIAL_VECTORS, white.shape[0]))
+        self._plain = np.empty((INITIAL_VECTORS, self.n))
+        self._white[:1], self._plain[:1] = white.T, y.T
         self.size = 1                            # vectors so far: the residual, then the terms' blocks
         self.index: dict = {None: slice(0, 1)}
         self.Gw = white.T @ white
@@ -208,23 +209,23 @@ class ChannelGram:
             plain = np.column_stack([term.intercept[self.channel.name][rows],
                                      term.columns[self.channel.name][rows]])
             white = self.channel.whitener.whiten(plain)
-            self.Gw = _grow(self.Gw, self._white[:, :self.size], white)
-            self.Gp = _grow(self.Gp, self._plain[:, :self.size], plain)
+            self.Gw = _grow(self.Gw, self._white[:self.size], white)
+            self.Gp = _grow(self.Gp, self._plain[:self.size], plain)
             self.sums = np.concatenate([self.sums, plain.sum(axis=0)])
             self.offsets = np.concatenate([self.offsets, self.channel.whitener.nuisance(plain)[0]])
             here = slice(self.size, self.size + plain.shape[1])
-            if here.stop > self._white.shape[1]:
-                room = max(2 * self._white.shape[1], here.stop)
+            if here.stop > self._white.shape[0]:
+                room = max(2 * self._white.shape[0], here.stop)
                 self._white = _widened(self._white, room)
                 self._plain = _widened(self._plain, room)
-            self._white[:, here], self._plain[:, here] = white, plain
+            self._white[here], self._plain[here] = white.T, plain.T
             self.size = here.stop
             self.index[term] = here
         return self.index[term]
 
     def vectors(self, term: Term | None, white: bool = True) -> np.ndarray:
         """The term's [intercept, columns] (None: the residual), whitened or plain; a view."""
-        return (self._white if white else self._plain)[:, self.block(term) if term is not None else slice(0, 1)]
+        return (self._white if white else self._plain)[self.block(term) if term is not None else slice(0, 1)].T
 
     def combination(self, weights: Mapping, white: bool = True) -> np.ndarray:
         """Σ over blocks of block @ weight: ``weights`` maps a term (None: the residual) to the
@@ -245,14 +246,15 @@ class ChannelGram:
 INITIAL_VECTORS = 64
 
 
-def _widened(vectors: np.ndarray, columns: int) -> np.ndarray:
-    out = np.empty((vectors.shape[0], columns))
-    out[:, :vectors.shape[1]] = vectors
+def _widened(vectors: np.ndarray, rows: int) -> np.ndarray:
+    out = np.empty((rows, vectors.shape[1]))
+    out[:vectors.shape[0]] = vectors
     return out
 
 
 def _grow(G: np.ndarray, old: np.ndarray, new: np.ndarray) -> np.ndarray:
-    cross = old.T @ new
+    """G with the new vectors' products; ``old``: the vectors so far as rows."""
+    cross = old @ new
     return np.block([[G, cross], [cross.T, new.T @ new]])
 
 

@@ -63,8 +63,9 @@ def describe_structure(channel: str, label: str, unit: str, residual: np.ndarray
         return []
     found = []
     for domain, columns, text, detail in _domains(r, unit, kin, product, space_position_mm):
-        explained, fitted = _projection(columns, r)
-        if explained / total < MIN_FRACTION or explained <= NOISE_FACTOR * _noise_share(columns, noise):
+        span = _span(columns)
+        explained, fitted = _projection(span, r)
+        if explained / total < MIN_FRACTION or explained <= NOISE_FACTOR * _noise_share(span, noise):
             continue
         words = text(fitted) if callable(text) else text
         found.append(Structure(channel, domain, f"{label}: {words}", round(explained / total, 4), detail))
@@ -113,21 +114,27 @@ def _domains(r, unit, kin: Kinematics, product: Product, space_position_mm):
         yield periodic[0], periodic[1], periodic[2], periodic[3]
 
 
-def _projection(columns: np.ndarray, r: np.ndarray) -> tuple[float, np.ndarray]:
+def _span(columns: np.ndarray) -> np.ndarray:
+    """Orthonormal basis of the span of ``columns`` with their means removed (one SVD serves the
+    projection and the noise share); singular values below lstsq's and matrix_rank's cutoff
+    (ε·max(n, k) of the largest) are left out, as those two functions leave them out."""
     Z = columns - columns.mean(axis=0)
-    coef, *_ = np.linalg.lstsq(Z, r, rcond=None)
-    fitted = Z @ coef
+    U, S, _ = np.linalg.svd(Z, full_matrices=False)
+    cutoff = S.max(initial=0.0) * max(Z.shape) * np.finfo(float).eps
+    return U[:, S > cutoff]
+
+
+def _projection(span: np.ndarray, r: np.ndarray) -> tuple[float, np.ndarray]:
+    """(sum of squares, values) of r's projection on the span (:func:`_span`)."""
+    fitted = span @ (span.T @ r)
     return float(fitted @ fitted), fitted
 
 
-def _noise_share(columns: np.ndarray, noise: NoiseModel) -> float:
-    """Expected sum of squares noise alone puts into the span of ``columns``: tr(P Σ)."""
-    Z = columns - columns.mean(axis=0)
-    q = np.linalg.matrix_rank(Z)
-    share = noise.sigma_white ** 2 * q
+def _noise_share(span: np.ndarray, noise: NoiseModel) -> float:
+    """Expected sum of squares noise alone puts into the span (:func:`_span`): tr(P Σ)."""
+    share = noise.sigma_white ** 2 * span.shape[1]
     if noise.sigma_space > 0 and noise.basis.size:
-        coef, *_ = np.linalg.lstsq(Z, noise.basis, rcond=None)
-        share += noise.sigma_space ** 2 * float(np.sum((Z @ coef) ** 2))
+        share += noise.sigma_space ** 2 * float(np.sum((span.T @ noise.basis) ** 2))
     return share
 
 
@@ -181,9 +188,9 @@ def _periodic(r, unit, s, t, d, product: Product):
     trials = np.linspace(f0 - step, f0 + step, 21)
     speed = float(np.median(np.abs(np.diff(s)) / np.diff(t)))
     # The line's frequency refined separately as locked to time and as locked to position (same speed).
-    in_time, f = max((_projection(_sinusoid(t, fr), r)[0], fr) for fr in trials)
-    in_position, f_s = max((_projection(_sinusoid(s, fr / speed), r)[0], fr) for fr in trials) if speed > 0 \
-        else (0.0, f)
+    in_time, i = _best_line(t, trials, r)
+    in_position, j = _best_line(s, trials / speed, r) if speed > 0 else (0.0, i)
+    f, f_s = trials[i], trials[j]
     pitch, per_rev = product.transverse_pitch_mm, product.travel_per_rev_mm
     # At some phases the two strokes cannot tell time from position (docs/diagnosis.md): then say so.
     close = min(in_time, in_position) >= AMBIGUOUS * max(in_time, in_position)
@@ -203,6 +210,26 @@ def _periodic(r, unit, s, t, d, product: Product):
     return ("periodic_position", _sinusoid(s, 1.0 / lam), f"{text} ({amplitude:.3g} {unit} amplitude)",
             {"orders_per_pitch": round(float(pitch / lam), 4), "orders_per_revolution": round(float(per_rev / lam), 4),
              "period_mm": round(float(lam), 4), "ambiguous": bool(close)})
+
+
+def _best_line(x: np.ndarray, frequencies: np.ndarray, r: np.ndarray) -> tuple[float, int]:
+    """(sum of squares explained, index of its frequency) of the best of the sinusoids at ``frequencies`` (per unit
+    of x), each fitted to r with its mean removed; ties go to the highest frequency.
+
+    All trials at once: per trial the 2 × 2 normal equations of (cos, sin), solved on the
+    eigenvectors above lstsq's cutoff — the same projection as a least-squares fit per trial."""
+    phase = 2 * np.pi * np.asarray(x, dtype=float)[:, None] * np.asarray(frequencies, dtype=float)[None, :]
+    Z = np.stack([np.cos(phase), np.sin(phase)], axis=2)             # (samples, trials, 2)
+    Z -= Z.mean(axis=0)
+    G = np.einsum("ntk,ntl->tkl", Z, Z)
+    b = np.einsum("ntk,n->tk", Z, r)
+    w, V = np.linalg.eigh(G)
+    # lstsq drops singular values below ε·max(n, 2) of the largest; eigenvalues are their squares.
+    keep = w > (max(len(r), 2) * np.finfo(float).eps) ** 2 * w.max(axis=1, keepdims=True)
+    c = np.einsum("tkl,tk->tl", V, b)
+    explained = np.where(keep, c * c / np.where(keep, w, 1.0), 0.0).sum(axis=1)
+    best = len(explained) - 1 - int(np.argmax(explained[::-1]))
+    return float(explained[best]), best
 
 
 def _sinusoid(x, frequency) -> np.ndarray:
