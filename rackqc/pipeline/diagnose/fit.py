@@ -221,7 +221,17 @@ def _fit_nonlinear(layout: _Layout, nonlinear: list[Term], starts: Mapping[str, 
     XtX = X.T @ X
     A = pseudo_inverse(XtX) if layout.k else None
 
+    seen: dict[bytes, np.ndarray] = {}
+
     def white_nl(theta):
+        # The same θ comes back (a start screened, then refined; the solution, its Jacobian and its
+        # contributions): each is evaluated and whitened once.
+        key = np.asarray(theta, dtype=float).tobytes()
+        if key not in seen:
+            seen[key] = _white_nl(theta)
+        return seen[key]
+
+    def _white_nl(theta):
         out = np.zeros(at)
         i = 0
         for t in nonlinear:

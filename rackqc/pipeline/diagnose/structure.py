@@ -219,14 +219,17 @@ def _best_line(x: np.ndarray, frequencies: np.ndarray, r: np.ndarray) -> tuple[f
     All trials at once: per trial the 2 × 2 normal equations of (cos, sin), solved on the
     eigenvectors above lstsq's cutoff — the same projection as a least-squares fit per trial."""
     phase = 2 * np.pi * np.asarray(x, dtype=float)[:, None] * np.asarray(frequencies, dtype=float)[None, :]
-    Z = np.stack([np.cos(phase), np.sin(phase)], axis=2)             # (samples, trials, 2)
-    Z -= Z.mean(axis=0)
-    G = np.einsum("ntk,ntl->tkl", Z, Z)
-    b = np.einsum("ntk,n->tk", Z, r)
+    C, S = np.cos(phase), np.sin(phase)                               # (samples, trials)
+    C -= C.mean(axis=0)
+    S -= S.mean(axis=0)
+    G = np.empty((len(frequencies), 2, 2))
+    G[:, 0, 0], G[:, 1, 1] = (C * C).sum(axis=0), (S * S).sum(axis=0)
+    G[:, 0, 1] = G[:, 1, 0] = (C * S).sum(axis=0)
+    b = np.stack([r @ C, r @ S], axis=1)
     w, V = np.linalg.eigh(G)
     # lstsq drops singular values below ε·max(n, 2) of the largest; eigenvalues are their squares.
     keep = w > (max(len(r), 2) * np.finfo(float).eps) ** 2 * w.max(axis=1, keepdims=True)
-    c = np.einsum("tkl,tk->tl", V, b)
+    c = (np.swapaxes(V, 1, 2) @ b[:, :, None])[:, :, 0]
     explained = np.where(keep, c * c / np.where(keep, w, 1.0), 0.0).sum(axis=1)
     best = len(explained) - 1 - int(np.argmax(explained[::-1]))
     return float(explained[best]), best
