@@ -114,11 +114,21 @@ def _domains(r, unit, kin: Kinematics, product: Product, space_position_mm):
         yield periodic[0], periodic[1], periodic[2], periodic[3]
 
 
+#: A domain's columns whose Gram matrix has eigenvalues within this ratio are spanned from it:
+#: the basis is then orthonormal to ~1e-10, and each column is far above lstsq's rank cutoff.
+GRAM_CONDITION = 1e6
+
+
 def _span(columns: np.ndarray) -> np.ndarray:
-    """Orthonormal basis of the span of ``columns`` with their means removed (one SVD serves the
-    projection and the noise share); singular values below lstsq's and matrix_rank's cutoff
-    (ε·max(n, k) of the largest) are left out, as those two functions leave them out."""
+    """Orthonormal basis of the span of ``columns`` with their means removed (one serves the
+    projection and the noise share). From the Gram matrix's eigenvectors when it is well
+    conditioned (:data:`GRAM_CONDITION`; half the cost of an SVD); else from an SVD, whose
+    singular values below lstsq's and matrix_rank's cutoff (ε·max(n, k) of the largest) are
+    left out, as those two functions leave them out."""
     Z = columns - columns.mean(axis=0)
+    w, V = np.linalg.eigh(Z.T @ Z)
+    if w.size and w[0] > 0 and w[-1] <= GRAM_CONDITION * w[0]:
+        return Z @ (V / np.sqrt(w))
     U, S, _ = np.linalg.svd(Z, full_matrices=False)
     cutoff = S.max(initial=0.0) * max(Z.shape) * np.finfo(float).eps
     return U[:, S > cutoff]
