@@ -1,0 +1,180 @@
+"""The diagnosis's fast numerics against the plain computation they replace (docs/performance.md, "Diagnosis").
+
+Fits read off cached Gram matrices, REML evaluated on a batched grid, structure
+domains projected on one basis each: each is checked here against the direct
+dense computation of the same quantity (lstsq of the whitened system, the
+likelihood from the full covariance, lstsq and matrix_rank per domain), so a
+speed-up that changed an answer fails here, whatever the decision rules on top.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rackqc.domain.kinematics import Kinematics
+from rackqc.domain.product import read_product
+from rackqc.effects.base import EffectContext
+from rackqc.effects.builtin import BUILTIN_EFFECTS, for_product
+from rackqc.physics.analytical import AnalyticalModel
+from rackqc.physics.geometry import RackGeometry
+from rackqc.pipeline.diagnose.fit import fit_model
+from rackqc.pipeline.diagnose.noise import NoiseModel, _criterion, space_basis
+from rackqc.pipeline.diagnose.problem import build_problem
+from rackqc.pipeline.diagnose.structure import _best_line, _noise_share, _projection, _span
+
+DATA = Path(__file__).parents[1] / "data"
+LINEAR = ("rack_bow", "yoke_friction", "thermal_drift")
+
+
+@pytest.fixture(scope="module")
+def problem():
+    """A yoke and roll residual with a bow, friction, a runout, CMM scatter and noise, and its problem."""
+    product = read_product(DATA / "products" / "RP7-M20.toml")
+    kin = Kinematics.rack_drive(product, pinion_zero_deg=77.0)
+    rack = RackGeometry.perfect(product)
+    ctx = EffectContext(kin, product, rack, AnalyticalModel(product).predict(rack, kin).channels())
+    effects = [for_product(BUILTIN_EFFECTS[n], product) for n in sorted(BUILTIN_EFFECTS)]
+    rng = np.random.default_rng(5)
+    B = space_basis(rack.position_mm, kin.rack_position_mm)
+    raw = {"yoke_position": 3.0 + B @ rng.normal(0, 0.8, B.shape[1]) + rng.normal(0, 0.4, len(kin.time_s)),
+           "rack_roll": -0.01 + rng.normal(0, 8e-4, len(kin.time_s))}
+    truth = {"rack_bow": {"bow": 12.0, "s_bow": 3.0}, "yoke_friction": {"a_yoke": 2.5, "a_roll": 0.002},
+             "pinion_runout": {"e": 6.0, "psi": 40.0}}
+    by_name = {e.name: e for e in effects}
+    for name, given in truth.items():
+        params = {p.name: given.get(p.name, p.guess) for p in by_name[name].parameters}
+        for c, v in by_name[name].contribution(ctx, params).items():
+            if c in raw:
+                raw[c] = raw[c] + v
+    return build_problem(raw, ctx, effects)
+
+
+def direct_chi2(problem, fit) -> dict[str, float]:
+    """χ² per channel from the residual itself: whitened measured − Σ fitted contributions."""
+    out = {}
+    for c, ch in problem.channels.items():
+        u = ch.y.copy()
+        for name in fit.terms:
+            term = problem.terms[name]
+            if c in problem.touched(term):
+                u -= term.contribution(fit.values[name])[c][ch.rows]
+        w = ch.whitener.whiten(u)
+        out[c] = float(w @ w)
+    return out
+
+
+def direct_linear_fit(problem, names) -> tuple[np.ndarray, float]:
+    """β and χ² of linear terms by lstsq of the stacked whitened system, nothing cached."""
+    targets, columns = [], []
+    for c, ch in problem.channels.items():
+        terms = [problem.terms[n] for n in names if c in problem.touched(problem.terms[n])]
+        target = ch.y - sum((t.intercept[c][ch.rows] for t in terms), np.zeros(ch.n))
+        targets.append(ch.whitener.whiten(target))
+        block = np.zeros((ch.whitener.size, sum(len(problem.terms[n].parameters) for n in names)))
+        at = 0
+        for n in names:
+            t, k = problem.terms[n], len(problem.terms[n].parameters)
+            if c in problem.touched(t):
+                block[:, at:at + k] = ch.whitener.whiten(t.columns[c][ch.rows])
+            at += k
+        columns.append(block)
+    A, b = np.vstack(columns), np.concatenate(targets)
+    beta = np.linalg.lstsq(A, b, rcond=None)[0]
+    r = b - A @ beta
+    return beta, float(r @ r)
+
+
+def test_linear_fits_from_the_gram_equal_lstsq_of_the_whitened_system_whatever_order_terms_arrive(problem):
+    # Terms reach the channels' Gram matrices in this order; the joint fits then read blocks
+    # added at different times.
+    for name in reversed(LINEAR):
+        fit_model(problem, [name])
+    for names in (list(LINEAR), ["thermal_drift", "rack_bow"], ["yoke_friction"]):
+        fit = fit_model(problem, names)
+        beta, chi2 = direct_linear_fit(problem, names)
+        assert np.concatenate([fit.values[n] for n in names]) == pytest.approx(beta, rel=1e-7, abs=1e-12)
+        assert fit.chi2 == pytest.approx(chi2, rel=1e-9)
+        assert fit.chi2_by_channel == pytest.approx(direct_chi2(problem, fit), rel=1e-9)
+
+
+def test_a_nonlinear_fit_reports_the_chi2_of_its_own_parameters(problem):
+    fit = fit_model(problem, ["pinion_runout", "rack_bow", "yoke_friction"])
+    assert fit.chi2_by_channel == pytest.approx(direct_chi2(problem, fit), rel=1e-9)
+    assert fit.values["pinion_runout"][0] == pytest.approx(6.0, rel=0.1)
+
+
+def dense_minus_two_log_l(y, B, X, lam, restricted):
+    """−2 log L of y ~ N(Xβ, I + λBBᵀ) (constants dropped) from the full covariance."""
+    V = np.eye(len(y)) + lam * B @ B.T
+    Vi = np.linalg.inv(V)
+    XVX = X.T @ Vi @ X
+    P = Vi - Vi @ X @ np.linalg.solve(XVX, X.T @ Vi)
+    value = np.linalg.slogdet(V)[1] + y @ P @ y
+    return value + (np.linalg.slogdet(XVX)[1] if restricted else 0.0)
+
+
+@pytest.mark.parametrize("restricted", [True, False])
+def test_the_batched_likelihood_grid_equals_the_likelihood_from_the_full_covariance(restricted):
+    rng = np.random.default_rng(3)
+    n, spaces = 240, 12
+    position = np.linspace(0, spaces - 1, n)
+    B = np.maximum(0.0, 1.0 - np.abs(position[:, None] - np.arange(spaces)[None, :]))
+    X = np.column_stack([np.ones(n), position, position ** 2])
+    y = X @ [1.0, 0.2, -0.01] + B @ rng.normal(0, 2.0, spaces) + rng.normal(0, 1.0, n)
+    criterion, _ = _criterion(y, B, X, restricted)
+    grid = np.linspace(-6.0, 6.0, 7)
+    batched = criterion(grid)
+    assert batched == pytest.approx([criterion(float(u)) for u in grid], rel=1e-12)
+    dense = [dense_minus_two_log_l(y, B, X, np.exp(u), restricted) for u in grid]
+    # REML's constant (log det XᵀX) and ML's are the same at every λ: compare differences.
+    assert batched - batched[0] == pytest.approx(np.array(dense) - dense[0], rel=1e-8, abs=1e-8)
+
+
+def lstsq_projection(columns, r):
+    Z = columns - columns.mean(axis=0)
+    fitted = Z @ np.linalg.lstsq(Z, r, rcond=None)[0]
+    return float(fitted @ fitted), fitted
+
+
+@pytest.mark.parametrize("case", ["well_conditioned", "collinear", "one_hot"])
+def test_a_domains_projection_and_noise_share_equal_lstsq_and_matrix_rank(case):
+    rng = np.random.default_rng(11)
+    n = 900
+    columns = rng.normal(size=(n, 6))
+    if case == "collinear":            # a column inside the span of two others: rank 5, the SVD path
+        columns[:, 5] = columns[:, 0] - 2 * columns[:, 1]
+    if case == "one_hot":              # pinion-angle bins, one of them empty: an exactly zero column
+        onehot = np.zeros((n, 8))
+        onehot[np.arange(n), rng.choice([0, 1, 2, 3, 5, 6, 7], n)] = 1.0
+        columns = onehot[:, 1:]
+    r = rng.normal(size=n)
+    r -= r.mean()
+    basis = np.abs(rng.normal(size=(n, 4)))
+    noise = NoiseModel(0.5, 0.3, basis)
+    span = _span(columns)
+    Z = columns - columns.mean(axis=0)
+    assert span.shape[1] == np.linalg.matrix_rank(Z)
+    explained, fitted = _projection(span, r)
+    expected, expected_fit = lstsq_projection(columns, r)
+    assert explained == pytest.approx(expected, rel=1e-9)
+    assert fitted == pytest.approx(expected_fit, rel=1e-7, abs=1e-12)
+    projected = Z @ np.linalg.lstsq(Z, basis, rcond=None)[0]
+    share = 0.5 ** 2 * np.linalg.matrix_rank(Z) + 0.3 ** 2 * float(np.sum(projected ** 2))
+    assert _noise_share(span, noise) == pytest.approx(share, rel=1e-9)
+
+
+def test_the_periodic_lines_trials_at_once_equal_one_lstsq_fit_per_trial():
+    rng = np.random.default_rng(2)
+    t = np.sort(rng.uniform(0, 40, 3000))
+    r = 0.7 * np.sin(2 * np.pi * 1.37 * t + 0.4) + rng.normal(0, 0.5, t.size)
+    r -= r.mean()
+    trials = np.linspace(1.2, 1.5, 21)
+    each = [lstsq_projection(np.column_stack([np.cos(2 * np.pi * f * t), np.sin(2 * np.pi * f * t)]), r)[0]
+            for f in trials]
+    explained, best = _best_line(t, trials, r)
+    assert best == int(np.argmax(each))
+    assert explained == pytest.approx(max(each), rel=1e-9)
+    assert trials[best] == pytest.approx(1.37, abs=0.02)
