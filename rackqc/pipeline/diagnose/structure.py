@@ -227,11 +227,19 @@ def _best_line(x: np.ndarray, frequencies: np.ndarray, r: np.ndarray) -> tuple[f
     of x), each fitted to r with its mean removed; ties go to the highest frequency.
 
     All trials at once: per trial the 2 × 2 normal equations of (cos, sin), solved on the
-    eigenvectors above lstsq's cutoff — the same projection as a least-squares fit per trial."""
-    phase = 2 * np.pi * np.asarray(x, dtype=float)[:, None] * np.asarray(frequencies, dtype=float)[None, :]
-    C, S = np.cos(phase), np.sin(phase)                               # (samples, trials)
-    C -= C.mean(axis=0)
-    S -= S.mean(axis=0)
+    eigenvectors above lstsq's cutoff — the same projection as a least-squares fit per trial.
+    The trials are evenly spaced (a refinement around a spectral line), so each trial's
+    exp(2πi·f·x) is the previous one's times exp(2πi·Δf·x): two complex exponentials instead of
+    one per trial (a relative error of ~trials·ε, far below any decision made with the result)."""
+    x = np.asarray(x, dtype=float)
+    frequencies = np.asarray(frequencies, dtype=float)
+    Z = np.empty((len(x), len(frequencies)), dtype=complex)           # (samples, trials)
+    Z[:, 0] = np.exp(2j * np.pi * frequencies[0] * x)
+    if len(frequencies) > 1:
+        turn = np.exp(2j * np.pi * (frequencies[1] - frequencies[0]) * x)
+        for j in range(1, len(frequencies)):
+            Z[:, j] = Z[:, j - 1] * turn
+    C, S = Z.real - Z.real.mean(axis=0), Z.imag - Z.imag.mean(axis=0)
     G = np.empty((len(frequencies), 2, 2))
     G[:, 0, 0], G[:, 1, 1] = (C * C).sum(axis=0), (S * S).sum(axis=0)
     G[:, 0, 1] = G[:, 1, 0] = (C * S).sum(axis=0)
