@@ -20,7 +20,7 @@ from rackqc.effects.base import EffectContext
 from rackqc.effects.builtin import BUILTIN_EFFECTS, for_product
 from rackqc.physics.analytical import AnalyticalModel
 from rackqc.physics.geometry import RackGeometry
-from rackqc.pipeline.diagnose.fit import fit_model
+from rackqc.pipeline.diagnose.fit import fit_model, model_residuals
 from rackqc.pipeline.diagnose.noise import NoiseModel, _criterion, space_basis
 from rackqc.pipeline.diagnose.problem import build_problem
 from rackqc.pipeline.diagnose.structure import _best_line, _noise_share, _projection, _span
@@ -53,17 +53,10 @@ def problem():
 
 
 def direct_chi2(problem, fit) -> dict[str, float]:
-    """χ² per channel from the residual itself: whitened measured − Σ fitted contributions."""
-    out = {}
-    for c, ch in problem.channels.items():
-        u = ch.y.copy()
-        for name in fit.terms:
-            term = problem.terms[name]
-            if c in problem.touched(term):
-                u -= term.contribution(fit.values[name])[c][ch.rows]
-        w = ch.whitener.whiten(u)
-        out[c] = float(w @ w)
-    return out
+    """χ² per channel from the residual itself (the terms evaluated exactly, whitened; the offset
+    is profiled out by whitening)."""
+    whitened = {c: problem.channels[c].whitener.whiten(u) for c, u in model_residuals(problem, fit).items()}
+    return {c: float(w @ w) for c, w in whitened.items()}
 
 
 def direct_linear_fit(problem, names) -> tuple[np.ndarray, float]:
