@@ -193,7 +193,8 @@ def _basis_eigen(B: np.ndarray) -> tuple[np.ndarray, np.ndarray, csr_array]:
     d, U = np.linalg.eigh(B.T @ B) if B.shape[1] else (np.zeros(0), np.zeros((0, 0)))
     value = (np.clip(d, 0.0, None), U, csr_array(B.T))
     if len(_EIGEN) >= EIGEN_CACHE:
-        _EIGEN.pop(next(iter(_EIGEN)))
+        # Tolerant of another thread (the dashboard's callbacks) evicting the same entry first.
+        _EIGEN.pop(next(iter(_EIGEN), None), None)
     _EIGEN[id(B)] = (B, value)
     return value
 
