@@ -350,7 +350,8 @@ def error_figure(before: Mapping[str, float], after: Mapping[str, float] | None,
                    360, export)
 
 
-def population_figure(groups: Sequence[Mapping], by: str, export: str | None = None) -> go.Figure:
+def population_figure(groups: Sequence[Mapping], by: str, export: str | None = None,
+                      title: str | None = None) -> go.Figure:
     """Per group, the share of gear sets in which each effect is concluded missing, groups sorted by
     their largest share (then name), each labelled with its number of gear sets n."""
     rows = [(f"{g['group']} (n = {g['n_sets']})", e["effect"], 100 * e["missing_share"], e["missing_count"],
@@ -368,7 +369,7 @@ def population_figure(groups: Sequence[Mapping], by: str, export: str | None = N
     fig.update_layout(barmode="group")
     fig.update_xaxes(title_text=f"{by} (gear sets diagnosed)", categoryorder="array", categoryarray=order)
     fig.update_yaxes(title_text="gear sets missing the effect (%)", range=[0, 105])
-    return _finish(fig, f"Missing effects across the population, by {by}", 340, export)
+    return _finish(fig, title or f"Missing effects across the population, by {by}", 340, export)
 
 
 # --- models -------------------------------------------------------------------------------

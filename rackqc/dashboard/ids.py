@@ -31,10 +31,13 @@ OV_SEARCH = "overview-search"
 OV_SEARCH_MESSAGE = "overview-search-message"
 OV_GRID = "overview-grid"
 OV_DRAWN = "overview-drawn"
+OV_EFFECTS = "overview-effects"
 
 # --- gear set -----------------------------------------------------------------------------
 GS_SERIAL = "gear-set-serial"
 GS_GO = "gear-set-go"
+GS_ROLL_NOTE = "gear-set-roll-note"
+GS_ROLL_EXPLANATION = "gear-set-roll-explanation"
 GS_MESSAGE = "gear-set-message"
 GS_HEADER = "gear-set-header"
 GS_TEST = "gear-set-test"
@@ -70,7 +73,8 @@ DG_POP_STATUS = "diagnose-population-status"
 DG_POPULATION = "diagnose-population"
 DG_STATE = "diagnose-state"
 DG_LINKS = "diagnose-links"
-DG_REQUEST = "diagnose-request"
+DG_FINDINGS = "diagnose-findings"
+DG_POP_WARNINGS = "diagnose-population-warnings"
 
 # --- models -------------------------------------------------------------------------------
 MD_VERSIONS = "models-versions"

@@ -221,3 +221,21 @@ def align_free_zero(measured: Mapping[str, np.ndarray], predicted: Mapping[str, 
             if np.isfinite(diff).any():
                 out[name] = np.asarray(predicted[name], float) + float(np.nanmean(diff))
     return out
+
+
+#: What a diagnosis finding no effect explains is about (its ``domain``, rackqc.pipeline.diagnose), in
+#: the plant's words: the line a person reads starts with these, then the finding's own description.
+FINDING_DOMAINS = {
+    "model_form": "the model's shape is off",
+    "space_scatter": "scatter from tooth space to tooth space beyond what the CMM's uncertainty explains",
+    "coloured_noise": "slowly correlated (coloured) sensor noise, not an effect",
+    "tooth_space": "a pattern tooth space by tooth space that no known effect explains",
+    "periodic_position": "a periodic pattern along the rack that no known effect explains",
+    "position": "a smooth shape along the rack that no known effect explains",
+}
+
+
+def finding_words(domain: str | None) -> str:
+    """The plant's words for a finding's ``domain`` (:data:`FINDING_DOMAINS`; an unknown one as itself)."""
+    named = (domain or "unnamed").replace("_", " ")
+    return FINDING_DOMAINS.get(domain or "", f"a structure no known effect explains ({named})")

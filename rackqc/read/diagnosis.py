@@ -207,3 +207,92 @@ def ladder(views: Sequence[GearSetView], order: Sequence[str],
 
 
 SHORT = SHORT_NAMES
+
+
+# --- the night's stored diagnoses (rackqc.pipeline.diagnose.run), read instead of recomputed ---------
+
+@dataclass(frozen=True)
+class StoredReport:
+    """A gear set's diagnosis as the diagnosis stage stored it, and whether it is today's.
+
+    current: the row was made from the inputs the gear set has now (its latest rack-drive run, the
+    stored prediction's inputs, the effects registered, the CMM's stated uncertainty and
+    :data:`RULES_VERSION`: the stage's own input hash); ``stale`` says why not, in words.
+    report: :meth:`Diagnosis.to_dict` data (None for an error row; ``error`` then says why).
+    """
+
+    report: dict | None
+    model_version: str
+    code_version: str
+    rules_version: str
+    computed_at: object
+    current: bool
+    stale: str = ""
+    error: str | None = None
+
+    def provenance(self) -> str:
+        """Which model version and rules made it, and when, for the page."""
+        return (f"model version {self.model_version} ({self.code_version}), diagnosis rules {self.rules_version}, "
+                f"diagnosed {pd.Timestamp(self.computed_at):%Y-%m-%d %H:%M}")
+
+
+def stored_report(store, view: GearSetView, model: str = ANALYTICAL, test: str = TEST) -> StoredReport | None:
+    """The stored diagnosis of ``view`` against ``model`` (None: the night stored none)."""
+    from rackqc.config import cmm_uncertainty_of
+    from rackqc.pipeline.diagnose.run import RULES_VERSION, effects_fingerprint, input_hash
+    from rackqc.read import queries
+
+    with store.connect() as conn:
+        row = queries.stored_diagnosis(conn, view.info["serial"], model)
+    if row is None:
+        return None
+    run = view.runs.get(test)
+    uncertainty = cmm_uncertainty_of(store.settings.cmm_uncertainty_table, row["machine"])
+    stale = ""
+    if run is None or row["bench_run_id"] != run.run_id:
+        stale = "it is of an earlier bench run than the latest"
+    elif row["input_hash"] != input_hash(row["prediction_hash"], effects_fingerprint(), uncertainty):
+        stale = ("its inputs have changed since (the prediction, the effects registered, the CMM's uncertainty "
+                 f"or the diagnosis rules, now {RULES_VERSION})")
+    # The hash holds RULES_VERSION: a current row was made by today's rules.
+    return StoredReport(row["report"], row["model_version"], row["code_version"],
+                        RULES_VERSION if not stale else "not known (made from other inputs)", row["computed_at"],
+                        not stale, stale, row["error"])
+
+
+def report_for(store, view: GearSetView, test: str = TEST) -> tuple[dict, StoredReport | None]:
+    """The analytical diagnosis of ``view``: the stored one when it is current, else computed here
+    (:func:`diagnosis_report`); with the stored row (None: nothing stored) so a page can say which."""
+    stored = stored_report(store, view, ANALYTICAL, test)
+    if stored is not None and stored.current and stored.report is not None:
+        return stored.report, stored
+    return diagnosis_report(view, test), stored
+
+
+#: Diagnose page's group names -> the ``diagnoses`` column they are (queries.DIAGNOSIS_GROUPS).
+GROUP_COLUMNS = {"station": "station", "batch": "batch", "day": "tested_on", "pinion lot": "pinion_lot"}
+
+
+def stored_population(conn, filters, by: str | None, model: str = ANALYTICAL) -> list[dict]:
+    """The population groups of :func:`diagnose_population` (shares, n, parameter spreads and the
+    physics warnings) from the stored diagnoses ``filters`` select, grouped by ``by`` (a key of
+    :data:`GROUP_COLUMNS`, None: one group): the same numbers as diagnosing them again, read from
+    ``diagnoses``/``diagnosis_effects`` without parsing any report."""
+    from rackqc.effects.registry import available_effects
+    from rackqc.read import queries
+
+    sets, found = queries.diagnosed_population(conn, filters, model)
+    known = available_effects()
+    amplitudes = {n: [p.name for p in known[n].parameters if p.amplitude] for n in known}
+    concluded = {s: part for s, part in found.groupby("gear_set_serial")}
+    column = GROUP_COLUMNS[by] if by else None
+    reports = []
+    for row in sets.to_dict("records"):
+        mine = concluded.get(row["gear_set_serial"], found.iloc[:0])
+        group = row[column] if column else "all"
+        reports.append({"gear_set": row["gear_set_serial"], "missing": mine["effect"].tolist(),
+                        "unexplained": list(row["unexplained"] or []),
+                        "group": "(none)" if group is None else str(group),
+                        "candidates": [{"effect": e, "params": p, "units": u, "amplitude_params": amplitudes.get(e, [])}
+                                       for e, p, u in zip(mine["effect"], mine["params"], mine["units"])]})
+    return list(diagnose_population(reports, by="group").groups)

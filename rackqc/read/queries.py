@@ -742,15 +742,10 @@ def effect_prevalence(conn: Connection, by: str | None, filters: Filters = Filte
     columns = [name, "effect", "n_diagnosed", "n_missing", "prevalence"]
     if not has_diagnoses(conn):
         return pd.DataFrame(columns=columns)
-    d, e, mv, f = m.Diagnosis, m.DiagnosisEffect, m.ModelVersion, filters
+    d, e = m.Diagnosis, m.DiagnosisEffect
     group = (func.coalesce(getattr(d, by), "(none)") if by in ("batch", "pinion_lot") else getattr(d, by)) \
         if by else literal("all")
-    where = [d.status == "ok", d.model_version_id == select(mv.id).where(mv.name == model_version).scalar_subquery()]
-    where += [d.tested_on >= f.day_from] if f.day_from else []
-    where += [d.tested_on <= f.day_to] if f.day_to else []
-    where += [d.station == f.station] if f.station else []
-    where += [d.batch == f.batch] if f.batch else []
-    where += [d.gear_set_serial.icontains(f.serial_contains, autoescape=True)] if f.serial_contains else []
+    where = _diagnosis_where(filters, model_version)
     grouped = [group] if by else []
     diagnosed = pd.DataFrame(conn.execute(select(group.label(name), func.count().label("n_diagnosed"))
                                           .select_from(d).where(*where).group_by(*grouped)).all(),
@@ -765,3 +760,75 @@ def effect_prevalence(conn: Connection, by: str | None, filters: Filters = Filte
     out["n_missing"] = out["n_missing"].fillna(0).astype(int)
     out["prevalence"] = out["n_missing"] / out["n_diagnosed"]
     return out[columns].sort_values([name, "effect"], ignore_index=True)
+
+
+def _diagnosis_where(filters: Filters, model_version: str) -> list:
+    """The ok diagnoses against ``model_version`` of the gear sets ``filters`` select (bench day,
+    station, batch, serial): each a column of ``diagnoses`` itself, so the night's rows come from
+    ix_diagnoses_tested_on, never a scan of the year."""
+    d, mv, f = m.Diagnosis, m.ModelVersion, filters
+    where = [d.status == "ok", d.model_version_id == select(mv.id).where(mv.name == model_version).scalar_subquery()]
+    where += [d.tested_on >= f.day_from] if f.day_from else []
+    where += [d.tested_on <= f.day_to] if f.day_to else []
+    where += [d.station == f.station] if f.station else []
+    where += [d.batch == f.batch] if f.batch else []
+    where += [d.gear_set_serial.icontains(f.serial_contains, autoescape=True)] if f.serial_contains else []
+    return where
+
+
+def stored_diagnosis(conn: Connection, serial: str, model_version: str = "analytical") -> dict | None:
+    """The stored diagnosis of gear set ``serial`` against the baseline ``model_version``, with what
+    says whether it is the one of today's inputs: the run, the prediction's ``prediction_hash``, the
+    CMM ``machine`` and the row's ``input_hash`` (rackqc.pipeline.diagnose.run.input_hash), and the
+    model version's ``code_version``; None when none is stored (or the store has no such tables)."""
+    if not has_diagnoses(conn):
+        return None
+    d, mv, p, r = m.Diagnosis, m.ModelVersion, m.Prediction, m.CmmReport
+    stmt = (select(d.gear_set_serial, mv.name.label("model_version"), mv.code_version, d.bench_run_id,
+                   d.cmm_report_id, r.machine, d.status, d.error, d.report, d.input_hash,
+                   p.input_hash.label("prediction_hash"), d.computed_at)
+            .join(mv, mv.id == d.model_version_id).join(p, p.id == d.prediction_id)
+            .outerjoin(r, r.id == d.cmm_report_id)
+            .where(d.gear_set_serial == serial, mv.name == model_version))
+    row = conn.execute(stmt).first()
+    return dict(row._mapping) if row is not None else None
+
+
+def diagnosed_population(conn: Connection, filters: Filters, model_version: str = "analytical",
+                         limit: int = 5000) -> tuple[pd.DataFrame, pd.DataFrame]:
+    """The stored diagnoses of a selection (a night, a station) as two small frames, for the
+    population's groups and its physics warnings without reading any report's JSON:
+
+    - one row per gear set: ``gear_set_serial``, ``station``, ``tested_on``, ``batch``,
+      ``pinion_lot``, ``unexplained`` (the findings no candidate explains, [{channel, domain, ...}]);
+    - one row per effect concluded missing: ``gear_set_serial``, ``effect``, ``params``, ``units``.
+
+    At most ``limit`` gear sets (a night is 2,000), newest serial first."""
+    d, e = m.Diagnosis, m.DiagnosisEffect
+    where = _diagnosis_where(filters, model_version)
+    sets = pd.DataFrame([tuple(r) for r in conn.execute(
+        select(d.id, d.gear_set_serial, d.station, d.tested_on, d.batch, d.pinion_lot, d.unexplained)
+        .where(*where).order_by(d.gear_set_serial.desc()).limit(int(limit)))] if has_diagnoses(conn) else [],
+        columns=["id", "gear_set_serial", "station", "tested_on", "batch", "pinion_lot", "unexplained"])
+    found = pd.DataFrame([tuple(r) for r in conn.execute(
+        select(e.diagnosis_id, e.effect, e.params, e.units).where(e.diagnosis_id.in_(sets["id"].tolist())))]
+        if len(sets) else [], columns=["id", "effect", "params", "units"])
+    found = found.merge(sets[["id", "gear_set_serial"]], on="id")
+    return sets.drop(columns="id"), found[["gear_set_serial", "effect", "params", "units"]]
+
+
+def missing_effects(conn: Connection, serials: Sequence[str], model_version: str = "analytical"
+                    ) -> dict[str, list[str]]:
+    """Serial -> the effects its stored diagnosis against ``model_version`` concluded missing (a page
+    of the Overview's rows: one indexed lookup per serial); serials without a diagnosis are absent."""
+    if not has_diagnoses(conn) or not serials:
+        return {}
+    d, e, mv = m.Diagnosis, m.DiagnosisEffect, m.ModelVersion
+    stmt = (select(d.gear_set_serial, e.effect).join(e, e.diagnosis_id == d.id, isouter=True)
+            .where(d.gear_set_serial.in_(list(serials)), d.status == "ok",
+                   d.model_version_id == select(mv.id).where(mv.name == model_version).scalar_subquery())
+            .order_by(d.gear_set_serial, e.effect))
+    out: dict[str, list[str]] = {}
+    for serial, effect in conn.execute(stmt):
+        out.setdefault(serial, []).extend([effect] if effect else [])
+    return out

@@ -130,3 +130,63 @@ def test_an_unjudged_gear_set_is_computed_here_and_says_so(ingested):
     with ingested.connect() as conn:
         rows, _ = queries.verdict_page(conn, queries.Filters(), 0, 100)
     assert set(rows["verdict"]) == {queries.NOT_JUDGED}
+
+
+# --- the night's stored diagnoses, read by the Overview and the Diagnose page (issues 15.3, 17.4) ----
+
+def _reports(store: Store) -> dict[str, dict]:
+    import json
+
+    rows = _stored(store, "SELECT d.gear_set_serial, d.report FROM diagnoses d JOIN model_versions v "
+                          "ON v.id = d.model_version_id WHERE v.name = 'analytical' AND d.status = 'ok'")
+    return {s: (json.loads(r) if isinstance(r, str) else r) for s, r in rows}
+
+
+def test_the_stored_population_is_what_diagnosing_the_stored_reports_gives(night):
+    from rackqc.pipeline.diagnose import diagnose_population
+    from rackqc.read.diagnosis import stored_population
+
+    reports = _reports(night)
+    assert len(reports) == N_SETS, "the nightly job diagnosed every gear set"
+    with night.connect() as conn:
+        got = {g["group"]: g for g in stored_population(conn, queries.Filters(), "station")}
+    want = {g["group"]: g for g in diagnose_population(reports.values(), by="station").groups}
+    assert set(got) == set(want) and len(got) > 1
+    for station, g in want.items():
+        assert got[station]["n_sets"] == g["n_sets"]
+        assert [(e["effect"], e["missing_count"]) for e in got[station]["effects"]] == \
+            [(e["effect"], e["missing_count"]) for e in g["effects"]]
+        # The sizes behind the physics warnings, from diagnosis_effects' params alone.
+        for mine, theirs in zip(got[station]["effects"], g["effects"]):
+            assert mine["params"]["size"]["mean"] == pytest.approx(theirs["params"]["size"]["mean"], rel=1e-12)
+        assert got[station]["unexplained"] == g["unexplained"]
+
+
+def test_missing_effects_per_serial_are_the_stored_reports(night):
+    reports = _reports(night)
+    with night.connect() as conn:
+        got = queries.missing_effects(conn, [*reports, "GS-NOT-THERE"])
+    assert got == {s: sorted(r["missing"]) for s, r in reports.items()}
+    assert "pinion_runout" in got[min(got)]
+
+
+def test_a_stored_diagnosis_is_read_while_its_inputs_are_current(night):
+    import dataclasses
+
+    from rackqc.pipeline.diagnose.run import RULES_VERSION
+    from rackqc.read.diagnosis import report_for, stored_report
+
+    serial = min(_reports(night))
+    view = gearset.load_gear_set(night, serial)
+    stored = stored_report(night, view)
+    assert stored.current and stored.stale == "" and stored.rules_version == RULES_VERSION
+    assert "model version analytical" in stored.provenance() and RULES_VERSION in stored.provenance()
+    report, source = report_for(night, view)
+    assert source == stored and report == stored.report
+    # Another CMM uncertainty is another input: the stored row is no longer today's, and is not used.
+    other = Store(dataclasses.replace(night.settings, cmm_uncertainty_table={"HELIX": 0.05}))
+    try:
+        stale = stored_report(other, view)
+        assert not stale.current and "inputs have changed" in stale.stale
+    finally:
+        other.engine.dispose()

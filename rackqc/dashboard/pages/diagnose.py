@@ -13,6 +13,7 @@ from rackqc.dashboard import figures, ids
 from rackqc.dashboard.components import gear_set_links, graph_card, message, page_header, serial_in_url, url_sink
 from rackqc.dashboard.context import gear_set_view, session_cache, store
 from rackqc.domain.channels import CHANNELS as BENCH_CHANNELS
+from rackqc.domain.channels import BY_SHORT, BenchTest, finding_words
 from rackqc.read import queries
 from rackqc.read.gearset import NotInStore, load_selection
 
@@ -31,8 +32,10 @@ CANDIDATE_COLUMNS = [
     {"field": "parameters", "headerName": "Fitted parameters", "flex": 1, "minWidth": 300,
      "tooltipField": "parameters"},
 ]
-#: Gear sets diagnosed for a population at most (about a third of a second each).
+#: Gear sets diagnosed for a population at most, when the page computes it (about a third of a second each).
 POPULATION_LIMIT = 60
+#: What the population may be grouped by (rackqc.read.diagnosis.GROUP_COLUMNS).
+POPULATION_GROUPS = ("station", "batch", "day", "pinion lot")
 
 
 def _effect_names() -> list[str]:
@@ -59,8 +62,8 @@ def layout(serial: str = "", **_query):
         ], className="controls"),
         html.Div(id=ids.DG_MESSAGE),
         html.Div(id=ids.DG_LINKS),
+        html.Div(id=ids.DG_FINDINGS),
         dcc.Store(id=ids.DG_STATE),
-        dcc.Store(id=ids.DG_REQUEST),
         url_sink(ids.DG_STATE),
         html.Div([
             html.H4("Candidate effects, ranked (from the rack-drive run)"),
@@ -84,54 +87,72 @@ def layout(serial: str = "", **_query):
                                    clearable=False)], className="control"),
             html.Div([html.Label("Group by"),
                       dcc.RadioItems(id=ids.DG_POP_BY, value="station", inline=True,
-                                     options=[{"label": f" {b}", "value": b} for b in ("station", "batch", "day")])],
+                                     options=[{"label": f" {b}", "value": b} for b in POPULATION_GROUPS])],
                      className="control"),
-            html.Button("Diagnose the population", id=ids.DG_POP_RUN, className="primary"),
+            html.Button("Diagnose the population again here", id=ids.DG_POP_RUN),
         ], className="controls"),
         html.Div(id=ids.DG_POP_STATUS),
-        graph_card(ids.DG_POPULATION, figures.empty_figure("press 'Diagnose the population'")),
+        html.Div(id=ids.DG_POP_WARNINGS),
+        graph_card(ids.DG_POPULATION, figures.empty_figure("reading the night's stored diagnoses…")),
     ])
 
 
-@callback(Output(ids.DG_MESSAGE, "children", allow_duplicate=True), Output(ids.DG_LINKS, "children"),
-          Output(ids.DG_REQUEST, "data"),
+@callback(Output(ids.DG_MESSAGE, "children"), Output(ids.DG_LINKS, "children"),
+          Output(ids.DG_CANDIDATES, "rowData"), Output(ids.DG_SWITCHES, "value"), Output(ids.DG_FINDINGS, "children"),
+          Output(ids.DG_STATE, "data"),
           Input(ids.DG_GO, "n_clicks"), Input(ids.DG_SERIAL, "n_submit"), State(ids.DG_SERIAL, "value"),
-          State(ids.SESSION, "data"), prevent_initial_call="initial_duplicate")
-def check_serial(_clicks, _submit, serial, session):
-    """The serial checked in a plain callback, the gear set loaded once for the session: a typo is
-    answered at once, not after a background job has started (about 5 s on a busy server)."""
-    serial = (serial or "").strip()
-    # No new request without a gear set: a background job started for nothing holds the next one up.
-    if not serial:
-        return message("Type a gear-set serial and press Diagnose.", "info"), None, no_update
-    try:
-        gear_set_view(session, serial)
-    except NotInStore as exc:
-        return message(str(exc), "error"), None, no_update
-    return (message(f"Diagnosing gear set {serial}: fitting every known effect…"),
-            gear_set_links(serial, "/diagnose"), {"serial": serial})
-
-
-@callback(Output(ids.DG_MESSAGE, "children"), Output(ids.DG_CANDIDATES, "rowData"),
-          Output(ids.DG_SWITCHES, "value"), Output(ids.DG_STATE, "data"),
-          Input(ids.DG_REQUEST, "data"), State(ids.SESSION, "data"), background=True, prevent_initial_call=True)
-def run_diagnosis(request, session):
+          State(ids.SESSION, "data"))
+def run_diagnosis(_clicks, _submit, serial, session):
+    """The gear set's diagnosis in a plain callback: the night's stored report when it is the one of
+    the gear set's current inputs (an indexed read), else computed here (about 0.3 s) and said so.
+    A typo is answered at once. No background job: nothing is forked from the threaded server."""
     from rackqc.read import diagnosis
 
-    if not request:
-        return no_update, [], [], None
-    serial = request["serial"]
-    view = gear_set_view(session, serial)
+    serial = (serial or "").strip()
+    if not serial:
+        return message("Type a gear-set serial and press Diagnose.", "info"), None, [], [], None, None
+    try:
+        view = gear_set_view(session, serial)
+    except NotInStore as exc:
+        return message(str(exc), "error"), None, [], [], None, None
+    links = gear_set_links(serial, "/diagnose")
     if diagnosis.TEST not in view.runs:
-        return message(f"Gear set {serial} has no rack-drive run to diagnose.", "error"), [], [], None
-    report = session_cache().get(session, ("diagnosis", serial), lambda: diagnosis.diagnosis_report(view))
+        return message(f"Gear set {serial} has no rack-drive run to diagnose.", "error"), links, [], [], None, None
+    report, stored = session_cache().get(session, ("diagnosis", serial),
+                                         lambda: diagnosis.report_for(store(), view))
     missing = ", ".join(report["missing"]) or "none of the known effects"
-    text = (f"Gear set {serial}: the diagnosis concludes missing: {missing} (computed now from the stored "
-            "measurement and prediction: the night stores no diagnosis yet). Those effects are switched on below; "
-            "untick or tick effects to refit and see the out-of-sample error before and after.")
+    text = (f"Gear set {serial}: the diagnosis concludes missing: {missing}. {source_words(stored)} "
+            "Those effects are switched on below; untick or tick effects to refit (computed by this page) "
+            "and see the out-of-sample error before and after.")
     rows = diagnosis.candidates_table(report).to_dict("records")
     ticked = [e for e in report["missing"] if e in _effect_names()]
-    return message(text, "info"), rows, ticked, {"serial": serial}
+    return (message(text, "info"), links, rows, ticked, findings(report.get("unexplained", [])),
+            {"serial": serial})
+
+
+def source_words(stored) -> str:
+    """Where the page's diagnosis came from, in a sentence (stored and current, stale, or none)."""
+    if stored is not None and stored.current and stored.report is not None:
+        return f"Read from the night's stored diagnosis ({stored.provenance()})."
+    if stored is None:
+        return "Computed now by this page: the night stored no diagnosis of this gear set."
+    if stored.report is None:
+        return f"Computed now by this page: the stored diagnosis is an error ({stored.error})."
+    return f"Computed now by this page: the stored diagnosis is not current ({stored.stale})."
+
+
+def findings(unexplained: list[dict]) -> html.Div | None:
+    """What no candidate effect explains, each in the plant's words for its domain (model form, scatter
+    between tooth spaces, coloured noise, ...), then the diagnosis's own description."""
+    if not unexplained:
+        return None
+    items = [html.Li([html.B(f"{BY_SHORT[u['channel']].label}: {finding_words(u.get('domain'))}"),
+                      f": {u['description']}",
+                      f" ({100 * u['fraction_of_residual']:.0f} % of the residual)"
+                      if u.get("fraction_of_residual") is not None else ""],
+                     className=f"finding finding-{u.get('domain') or 'unnamed'}")
+             for u in unexplained]
+    return html.Div([html.H4("Not explained by any known effect"), html.Ul(items)], className="card findings")
 
 
 serial_in_url(ids.DG_STATE)
@@ -171,15 +192,53 @@ def switch_effects(state, effects, channel, session):
 
 
 @callback(Output(ids.graph(ids.DG_POPULATION), "figure"), Output(ids.DG_POP_STATUS, "children"),
+          Output(ids.DG_POP_WARNINGS, "children"), Input(ids.DG_POP_DAY, "value"), Input(ids.DG_POP_BY, "value"))
+def stored_population(day, by):
+    """The day's population as the night's diagnosis stage stored it: counted from ``diagnoses`` and
+    ``diagnosis_effects`` (a plain callback, one indexed read of the night), with the warnings of
+    effects concluded as a model error would be."""
+    from rackqc.read import diagnosis
+
+    if not day:
+        return figures.empty_figure("no test day"), message("No bench runs in the store yet.", "warning"), None
+    night = queries.Filters(day_from=date.fromisoformat(day), day_to=date.fromisoformat(day))
+    with store().connect() as conn:
+        groups = diagnosis.stored_population(conn, night, by)
+    if not groups:
+        return (figures.empty_figure("no stored diagnosis for this day"),
+                message(f"The night stored no diagnosis of {day} (rackqc nightly diagnoses every gear set): press "
+                        f"'Diagnose the population again here' to diagnose up to {POPULATION_LIMIT} of its gear "
+                        "sets on this page.", "warning"), None)
+    n = sum(g["n_sets"] for g in groups)
+    note = f"{n:,} gear sets of {day}, as the night's diagnosis stored them (against the analytical model)."
+    return figures.population_figure(groups, by), message(note, "info"), population_warnings(groups, by)
+
+
+def population_warnings(groups: list[dict], by: str) -> html.Div | None:
+    """Effects concluded in most gear sets of a group with parameters that do not vary as their physics
+    would (rackqc.pipeline.diagnose.population.physics_warnings), one line each, in words."""
+    lines = [html.Li([html.B(f"{w['effect']} concluded in most gear sets of {by} {g['group']}"),
+                      f" ({100 * w['missing_share']:.0f} % of {g['n_sets']}) with parameters that do not vary like "
+                      f"its physics (size spread {100 * w['size_cv']:.0f} % of its mean): probably a model error, "
+                      "not the pinions."], className="population-warning", title=w["description"])
+             for g in groups for w in g.get("warnings", [])]
+    return html.Div([html.H4("Probable model errors"), html.Ul(lines)],
+                    className="message message-warning") if lines else None
+
+
+@callback(Output(ids.graph(ids.DG_POPULATION), "figure", allow_duplicate=True),
+          Output(ids.DG_POP_STATUS, "children", allow_duplicate=True),
+          Output(ids.DG_POP_WARNINGS, "children", allow_duplicate=True),
           Input(ids.DG_POP_RUN, "n_clicks"), State(ids.DG_POP_DAY, "value"), State(ids.DG_POP_BY, "value"),
           State(ids.SESSION, "data"), background=True, prevent_initial_call=True,
           progress=[Output(ids.DG_POP_STATUS, "children")],
           running=[(Output(ids.DG_POP_RUN, "disabled"), True, False)])
 def population(set_progress, _clicks, day, by, session):
+    """The day's gear sets diagnosed again by this page (up to :data:`POPULATION_LIMIT`), on request."""
     from rackqc.read import diagnosis
 
     if not day:
-        return figures.empty_figure("no test day"), message("No bench runs in the store yet.", "warning")
+        return figures.empty_figure("no test day"), message("No bench runs in the store yet.", "warning"), None
 
     def compute():
         views, total = load_selection(store(), queries.Filters(day_from=date.fromisoformat(day),
@@ -187,12 +246,19 @@ def population(set_progress, _clicks, day, by, session):
         reports = []
         for i, view in enumerate(v for v in views if diagnosis.TEST in v.runs):
             set_progress(message(f"Diagnosing gear set {i + 1} of {len(views)}…"))
-            reports.append(session_cache().get(session, ("diagnosis", view.info["serial"]),
-                                               lambda: diagnosis.diagnosis_report(view)))
+            reports.append(diagnosis.diagnosis_report(view) | {"group": _group_of(view, by)})
         return reports, total
 
-    reports, total = session_cache().get(session, ("population", day), compute)
-    groups = diagnosis.population(reports, by)
-    note = f"{len(reports)} gear sets of {day} diagnosed" + (f" (the latest of {total})" if total > len(reports)
-                                                              else "") + "."
-    return figures.population_figure(groups, by), message(note, "info")
+    reports, total = session_cache().get(session, ("population", day, by), compute)
+    groups = diagnosis.population(reports, "group")
+    note = f"{len(reports)} gear sets of {day} diagnosed now by this page" + (
+        f" (the latest of {total})" if total > len(reports) else "") + "."
+    return figures.population_figure(groups, by), message(note, "info"), population_warnings(groups, by)
+
+
+def _group_of(view, by: str) -> str:
+    """A gear set's group for a population this page diagnoses (the stored one groups in SQL)."""
+    run = view.runs[BenchTest.RACK_DRIVE]
+    value = {"station": run.station, "batch": view.report.get("batch"), "day": f"{run.started_at:%Y-%m-%d}",
+             "pinion lot": None}[by]
+    return value if isinstance(value, str) else "(none)"

@@ -21,8 +21,9 @@ from rackqc.dashboard.components import (
     serial_in_url,
     url_sink,
 )
-from rackqc.dashboard.context import gear_set_view, session_cache
+from rackqc.dashboard.context import gear_set_view, session_cache, store
 from rackqc.domain.channels import CHECKS, BenchTest
+from rackqc.physics.multibody.model import ROLL_EXPLANATION
 from rackqc.pipeline.quality.flags import CHECK_CHANNEL
 from rackqc.read import gearset
 from rackqc.read.gearset import MULTIBODY, WITH_EFFECTS, GearSetView, NotInStore
@@ -66,6 +67,7 @@ def layout(serial: str = "", test: str = "", **_query):
                    "Predictions are shifted by one constant per channel: the bench's yoke and roll zeros are "
                    "arbitrary, so a peak-to-peak limit is drawn from each stroke's lowest measured value. Zoom in "
                    "for full resolution (the server sends at most 600 points per trace and stroke)."),
+        html.Div(id=ids.GS_ROLL_NOTE),
         html.Div([graph_card(ids.GS_FORCES, figures.empty_figure("")),
                   html.Div([html.H4("Quality flags"), html.Div(id=ids.GS_FLAGS)], className="card")],
                  className="row"),
@@ -213,10 +215,12 @@ def more_models(_flags, extra, state, session):
         notes.append(f"stored model version{'s' if len(stored_effects) > 1 else ''} with effects: "
                      + ", ".join(stored_effects))
     elif run is not None and WITH_EFFECTS not in run.predictions:
-        report = session_cache().get(session, ("diagnosis", serial), lambda: diagnosis.diagnosis_report(view))
+        report, stored = session_cache().get(session, ("diagnosis", serial),
+                                             lambda: diagnosis.report_for(store(), view))
         diagnosis.add_effects_prediction(view, report["missing"])
-        notes.append(f"effects found missing: {', '.join(report['missing']) or 'none'} (fitted by this page: "
-                     "no stored model version has them)")
+        source = "the night's stored diagnosis" if stored is not None and stored.current else "diagnosed by this page"
+        notes.append(f"effects found missing: {', '.join(report['missing']) or 'none'} ({source}; fitted by this "
+                     "page: no stored model version has them)")
     if MULTIBODY in (extra or []):
         for run in view.runs.values():
             if MULTIBODY not in run.predictions:
@@ -226,6 +230,26 @@ def more_models(_flags, extra, state, session):
     session_cache().put(session, ("view", serial), view)
     models = {"serial": serial, "sources": sorted({s for r in view.runs.values() for s in r.predictions})}
     return models, message("; ".join(notes).capitalize() + ".", "info") if notes else None
+
+
+@callback(Output(ids.GS_ROLL_NOTE, "children"), Input(ids.GS_MODELS, "data"), Input(ids.GS_STATE, "data"),
+          State(ids.SESSION, "data"))
+def roll_note(_models, state, session):
+    """Why the multibody roll is spiky, beside the trace whenever the multibody prediction is drawn."""
+    if not state or state.get("test") != BenchTest.RACK_DRIVE.value:
+        return None
+    run = gear_set_view(session, state["serial"]).runs.get(state["test"])
+    return roll_explanation() if run is not None and MULTIBODY in run.predictions else None
+
+
+def roll_explanation() -> html.Details:
+    """A short line, and the multibody model's own explanation of its roll (ROLL_EXPLANATION) under it."""
+    return html.Details([
+        html.Summary("Why the multibody roll has narrow spikes: the rack rocks on its few loaded flanks while "
+                     "the load passes from one tooth space to the next (physics of the model, not numerics)."),
+        html.P(ROLL_EXPLANATION),
+        html.P("More in docs/models.md, section \"Roll on production racks\".", className="caption"),
+    ], id=ids.GS_ROLL_EXPLANATION, className="card roll-note")
 
 
 @callback(Output(ids.graph(ids.GS_TRACES), "figure", allow_duplicate=True),

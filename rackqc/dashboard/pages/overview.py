@@ -49,6 +49,8 @@ COLUMNS = [
      "tooltipField": "failing_reasons"},
     {"field": "iso_class", "headerName": "ISO 1328-1 class", "width": 140, "type": "numericColumn",
      "sortable": False},
+    {"field": "missing_effects", "headerName": "Missing effects (night's diagnosis)", "width": 230,
+     "sortable": False, "tooltipField": "missing_effects"},
     {"field": "tested_at", "headerName": "Tested at", "width": 170},
     {"field": "station", "headerName": "Station", "width": 100},
     {"field": "batch", "headerName": "Batch", "width": 200, "tooltipField": "batch_note"},
@@ -78,6 +80,9 @@ def layout(serial: str = "", **_query):
         html.Div([graph_card(ids.OV_FLAGS, figures.empty_figure("judging the night's gear sets…")),
                   graph_card(ids.OV_WORST, figures.empty_figure("comparing measurement and model…"),
                              "Click a bar to open that gear set.")], className="row"),
+        graph_card(ids.OV_EFFECTS, figures.empty_figure("reading the night's stored diagnoses…"),
+                   "Against the analytical model, as the night's diagnosis stage stored it; the table's column "
+                   "\"Missing effects\" names them per gear set, the Diagnose page explains one."),
         html.Div([html.Label("Trend by"),
                   dcc.RadioItems(id=ids.OV_TREND_BY, value="day", inline=True,
                                  options=[{"label": " day", "value": "day"}, {"label": " station", "value": "station"},
@@ -194,7 +199,35 @@ def rows(request):
     with store().connect() as conn:
         frame, total = queries.verdict_page(conn, queries.Filters(serial_contains=text),
                                             request.get("startRow", 0), request.get("endRow", BLOCK_ROWS), sort)
+        missing = queries.missing_effects(conn, frame["serial"].tolist())
+    frame["missing_effects"] = [missing_effects_words(missing.get(s)) for s in frame["serial"]]
     return {"rowData": grid_rows(frame), "rowCount": total}
+
+
+def missing_effects_words(effects: list[str] | None) -> str:
+    """A gear set's stored diagnosis in the table: the effects it concluded missing, or why none."""
+    if effects is None:
+        return "— (not diagnosed)"
+    return ", ".join(effects) if effects else "none"
+
+
+
+@callback(Output(ids.graph(ids.OV_EFFECTS), "figure"), Input(ids.OV_DRAWN, "data"), Input(ids.OV_DAY, "value"),
+          prevent_initial_call=True)
+def night_effects(_drawn, day):
+    """The night's prevalence of each missing effect, read from the stored diagnoses (an indexed read
+    of the night's rows: nothing is diagnosed here)."""
+    from rackqc.read.diagnosis import stored_population
+
+    if not day:
+        return figures.empty_figure("no bench runs in the store yet")
+    night = queries.Filters(day_from=date.fromisoformat(day), day_to=date.fromisoformat(day))
+    with store().connect() as conn:
+        groups = stored_population(conn, night, None)
+    if not groups:
+        return figures.empty_figure("the night stored no diagnosis (rackqc nightly diagnoses every gear set)")
+    return figures.population_figure([g | {"group": day} for g in groups], "night",
+                                     title=f"Effects the model misses on {day} (stored diagnoses)")
 
 
 def grid_rows(frame: pd.DataFrame) -> list[dict]:
