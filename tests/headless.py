@@ -102,3 +102,12 @@ def idle(driver) -> bool:
     """No loading spinner left: every callback of the page, background ones included, has answered."""
     return driver.execute_script("return !document.querySelector('.dash-spinner, .dash-spinner-container, "
                                  ".dash-default-spinner, .dash-dot-spinner, .dash-graph-spinner');")
+
+
+def grid_cells(driver, grid: str, column: str) -> list[str]:
+    """The texts of one column's cells, top to bottom (pinned columns included)."""
+    return driver.execute_script(
+        "const rows = Array.from(document.querySelectorAll('#' + arguments[0] + ' .ag-row'));"
+        "const cells = rows.map(r => [Number(r.getAttribute('row-index')), r.querySelector("
+        "'[col-id=\"' + arguments[1] + '\"]')]).filter(x => x[1]);"
+        "cells.sort((a, b) => a[0] - b[0]); return cells.map(x => x[1].innerText.trim());", grid, column)

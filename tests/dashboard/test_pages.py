@@ -10,7 +10,7 @@ import pytest
 
 from rackqc.dashboard import ids
 
-from headless import CHROMEDRIVER, CHROMIUM, console_errors, dom_id, idle, text_of, trace_names, wait
+from headless import CHROMEDRIVER, CHROMIUM, console_errors, dom_id, grid_cells, idle, text_of, trace_names, wait
 
 pytestmark = [pytest.mark.browser,
               pytest.mark.skipif(not (shutil.which(CHROMIUM) and shutil.which(CHROMEDRIVER)),
@@ -18,15 +18,6 @@ pytestmark = [pytest.mark.browser,
 
 GRID_ROWS = ("return Array.from(document.querySelectorAll('#' + arguments[0] + ' .ag-center-cols-container .ag-row'))"
              ".filter(r => r.innerText.trim()).length;")
-
-
-def grid_cells(driver, grid: str, column: str) -> list[str]:
-    """The texts of one column's cells, top to bottom (pinned columns included)."""
-    return driver.execute_script(
-        "const rows = Array.from(document.querySelectorAll('#' + arguments[0] + ' .ag-row'));"
-        "const cells = rows.map(r => [Number(r.getAttribute('row-index')), r.querySelector("
-        "'[col-id=\"' + arguments[1] + '\"]')]).filter(x => x[1]);"
-        "cells.sort((a, b) => a[0] - b[0]); return cells.map(x => x[1].innerText.trim());", grid, column)
 
 
 def retype(box, text: str) -> None:
