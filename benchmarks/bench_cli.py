@@ -119,7 +119,7 @@ def main() -> None:
         try:
             run_demo(work / "demo")
             t0 = time.perf_counter()
-            data = large_store(work, args.sets, work / "demo")
+            data = large_store(work / "large", args.sets, work / "demo")
             print(f"store of {args.sets} gear sets written in {time.perf_counter() - t0:.0f} s")
         finally:
             os.chdir(cwd)

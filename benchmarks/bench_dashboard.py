@@ -34,6 +34,9 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import hashlib
+import itertools
+import json
 import os
 import shutil
 import statistics
@@ -46,7 +49,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 import psutil
-from sqlalchemy import insert, select, update
+from sqlalchemy import func, insert, select, update
 
 from rackqc.config import Settings
 from rackqc.dashboard import ids
@@ -70,6 +73,7 @@ FRESH_LIMIT_S = 3.0
 SAMPLES = 12_000
 SETS_PER_NIGHT = 2000
 NIGHTS = 365
+MIGRATIONS = Path(__file__).resolve().parents[1] / "rackqc" / "db" / "migrations" / "versions"
 
 _DRAWN = """
 const h = document.getElementById(arguments[0]);
@@ -156,10 +160,71 @@ def bench_gear_set(driver, work: Path, repeat: int) -> tuple[list[float], list[f
 
 # --- 2. overview over a large store -------------------------------------------------------------
 
-def large_store(work: Path, n_sets: int, demo: Path, per_night: int = SETS_PER_NIGHT) -> Path:
-    """``n_sets`` gear sets in SQLite, ``per_night`` a night; the last night's with the CMM values and
-    series of a real plant, predicted and judged by the real stages; every run a stored prediction."""
-    data = work / "large"
+#: Gear sets written per executemany batch: a year's rows never sit in memory at once.
+CHUNK_SETS = 50_000
+#: Gear sets of the last night diagnosed by the real diagnosis stage; the others' diagnoses copy theirs.
+DIAGNOSED = 12
+_SQLITE_DATETIME = "%Y-%m-%d %H:%M:%S.%f"   # SQLAlchemy's DateTime text on SQLite
+
+
+def _bulk(conn, model, rows) -> int:
+    """``rows`` (dicts with the same keys) into ``model``'s table through the driver's executemany, in
+    this connection's transaction: SQLAlchemy's per-row parameter processing was most of the time of
+    writing a year (5 million rows). Values are converted as SQLAlchemy stores them on SQLite."""
+    rows = iter(rows)
+    first = next(rows, None)
+    if first is None:
+        return 0
+    table = model.__table__
+    columns = list(first)
+    convert = []
+    for name in columns:
+        kind = type(table.c[name].type).__name__
+        convert.append((lambda v: None if v is None else v.strftime(_SQLITE_DATETIME)) if kind == "DateTime" else
+                       (lambda v: None if v is None else v.isoformat()) if kind == "Date" else
+                       (lambda v: None if v is None else json.dumps(v)) if kind == "JSON" else None)
+    sql = f"INSERT INTO {table.name} ({', '.join(columns)}) VALUES ({', '.join('?' * len(columns))})"
+
+    def tuples():
+        for row in itertools.chain([first], rows):
+            yield tuple(row[c] if f is None else f(row[c]) for c, f in zip(columns, convert))
+
+    cursor = conn.connection.driver_connection.cursor()
+    cursor.executemany(sql, tuples())
+    return cursor.rowcount
+
+
+def store_key(n_sets: int, per_night: int) -> str:
+    """The cached store's name: its size, the migration head and this file's content (a change of
+    how the store is written builds it again)."""
+    head = max(f.name.split("_")[0] for f in MIGRATIONS.glob("0*.py"))
+    digest = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:12]
+    return f"year-{n_sets}-{per_night}-{head}-{digest}"
+
+
+def cached_store(cache: Path | None, work: Path, n_sets: int, per_night: int) -> tuple[Path, float, bool]:
+    """(data folder, seconds to build it, whether it was reused): built once into ``cache`` (a folder
+    kept between runs; None: a temporary one under ``work``), reused while its key matches."""
+    target = (cache / store_key(n_sets, per_night)) if cache else work / "year"
+    if (target / "complete").exists():
+        return target, 0.0, True
+    shutil.rmtree(target, ignore_errors=True)
+    target.parent.mkdir(parents=True, exist_ok=True)
+    demo = work / "demo"
+    generate_plant(work / "demo-plant", n_sets=2, seed=5, hidden=("pinion_runout",))
+    run_ingest(work / "demo-plant" / "inbox", demo, None)
+    t0 = time.perf_counter()
+    large_store(target, n_sets, demo, per_night)
+    built = time.perf_counter() - t0
+    (target / "complete").write_text(f"{n_sets} gear sets, {per_night} a night, written in {built:.0f} s\n")
+    return target, built, False
+
+
+def large_store(data: Path, n_sets: int, demo: Path, per_night: int = SETS_PER_NIGHT) -> Path:
+    """``n_sets`` gear sets in SQLite at ``data``, ``per_night`` a night. The last night's have the CMM
+    values and series of a real plant, are predicted, judged and (:data:`DIAGNOSED` of them) diagnosed
+    by the real stages; every other run has a stored prediction row and every other gear set a stored
+    diagnosis copied from those (as a nightly run of both would leave the tables' sizes)."""
     settings = Settings.load(data_dir=data)
     engine = make_engine(settings.db_url)
     upgrade(engine)
@@ -175,70 +240,119 @@ def large_store(work: Path, n_sets: int, demo: Path, per_night: int = SETS_PER_N
     rng = np.random.default_rng(1)
     start = datetime(2024, 1, 1, 6, 0)
     now = datetime.now()
+    serials = [f"GS-{i:07d}" for i in range(n_sets)]
+    # Counted so that the last night, the one the overview opens on, is a full one; a night's
+    # production spread over its 24 hours.
+    shift, step_min = -n_sets % per_night, 24 * 60 / per_night
+    night = range(n_sets - per_night, n_sets)
+
+    def when(i: int) -> datetime:
+        return start + timedelta(days=(i + shift) // per_night, minutes=step_min * ((i + shift) % per_night))
+
+    def run_rows(i: int, yoke: float):
+        s, w = serials[i], when(i)
+        for k, test in enumerate(("rack_drive", "pinion_drive")):
+            t = template_runs[test]
+            yield {**{c: t[c] for c in ("sample_rate_hz", "n_samples", "duration_s", "stats", "rack_force_min_N",
+                                        "rack_force_max_N", "pinion_torque_min_Nm", "pinion_torque_max_Nm",
+                                        "roll_pp_deg")},
+                   "id": 2 * i + k + 1, "gear_set_serial": s, "test": test, "station": f"EOL-{1 + i % 4}",
+                   "operator": "7", "started_at": w + timedelta(minutes=2 * k),
+                   "yoke_pp_um": yoke if test == "rack_drive" else None,
+                   "series_path": f"gear_set={s}/{Path(t['series_path']).name}", "source_file": "bench",
+                   "ingest_id": 1}
+
+    phase = time.perf_counter()
     with engine.begin() as conn:
+        conn.exec_driver_sql("PRAGMA synchronous=OFF")   # a benchmark's store: a crash rebuilds it
         conn.execute(insert(m.IngestLog), [{"id": 1, "file_name": "bench", "sha256": "0" * 64, "size_bytes": 0,
                                             "kind": "bench", "status": "ingested", "started_at": now,
                                             "finished_at": now}])
         conn.execute(insert(m.Product), [{"id": product["id"], "design": product["design"], "ingest_id": 1}])
-        serials = [f"GS-{i:07d}" for i in range(n_sets)]
-        racks = [f"RK-{i:07d}" for i in range(n_sets)]
-        # Counted so that the last night, the one the overview opens on, is a full one.
-        shift = -n_sets % per_night
-        # A night's production spread over its 24 hours.
-        step_min = 24 * 60 / per_night
-        when = [start + timedelta(days=(i + shift) // per_night, minutes=step_min * ((i + shift) % per_night))
-                for i in range(n_sets)]
-        conn.execute(insert(m.Rack), [{"serial": r, "product_id": product["id"]} for r in racks])
-        conn.execute(insert(m.GearSet), [{"serial": s, "rack_serial": r, "pinion_serial": "PN" + s[2:],
-                                          "product_id": product["id"]} for s, r in zip(serials, racks)])
-        conn.execute(insert(m.CmmReport), [
-            {"id": i + 1, "rack_serial": r, "product_id": product["id"], "measured_at": w - timedelta(hours=3),
-             "batch": f"B{i // 100:04d}", "operator": "7", "machine": "CMM1", "source_file": "bench",
-             "ingest_id": 1} for i, (r, w) in enumerate(zip(racks, when))])
-        yoke = rng.normal(35, 8, n_sets)
-        rows = []
-        for i, (s, w) in enumerate(zip(serials, when)):
-            for k, test in enumerate(("rack_drive", "pinion_drive")):
-                t = template_runs[test]
-                rows.append({**{c: t[c] for c in ("sample_rate_hz", "n_samples", "duration_s", "stats",
-                                                  "rack_force_min_N", "rack_force_max_N", "pinion_torque_min_Nm",
-                                                  "pinion_torque_max_Nm", "roll_pp_deg")},
-                             "id": 2 * i + k + 1, "gear_set_serial": s, "test": test,
-                             "station": f"EOL-{1 + i % 4}", "operator": "7", "started_at": w + timedelta(minutes=2 * k),
-                             "yoke_pp_um": float(yoke[i]) if test == "rack_drive" else None,
-                             "series_path": f"gear_set={s}/{Path(t['series_path']).name}", "source_file": "bench",
-                             "ingest_id": 1})
-        conn.execute(insert(m.BenchRun), rows)
-        night = range(n_sets - per_night, n_sets)
-        values = template_values.drop(columns=["id"])
-        conn.execute(insert(m.CmmValue), [dict(v, report_id=i + 1) for i in night
-                                          for v in values.to_dict("records")])
+        for lo in range(0, n_sets, CHUNK_SETS):
+            chunk = range(lo, min(lo + CHUNK_SETS, n_sets))
+            yoke = rng.normal(35, 8, len(chunk))
+            _bulk(conn, m.Rack, ({"serial": f"RK-{i:07d}", "product_id": product["id"]} for i in chunk))
+            _bulk(conn, m.GearSet, ({"serial": serials[i], "rack_serial": f"RK-{i:07d}", "pinion_serial": f"PN-{i:07d}",
+                                     "product_id": product["id"]} for i in chunk))
+            _bulk(conn, m.CmmReport, (
+                {"id": i + 1, "rack_serial": f"RK-{i:07d}", "product_id": product["id"],
+                 "measured_at": when(i) - timedelta(hours=3), "batch": f"B{i // 100:04d}", "operator": "7",
+                 "machine": "CMM1", "source_file": "bench", "ingest_id": 1} for i in chunk))
+            _bulk(conn, m.BenchRun, (r for i, y in zip(chunk, yoke) for r in run_rows(i, float(y))))
+        values = template_values.drop(columns=["id"]).to_dict("records")
+        _bulk(conn, m.CmmValue, (dict(v, report_id=i + 1) for i in night for v in values))
     engine.dispose()
     demo_series = Settings.load(data_dir=demo).series_root
-    for i in range(n_sets - per_night, n_sets):
+    for i in night:
         folder = settings.series_root / f"gear_set={serials[i]}"
         folder.mkdir(parents=True, exist_ok=True)
         for t in template_runs.values():
             shutil.copy(demo_series / t["series_path"], folder / Path(t["series_path"]).name)
-    # The night predicted by the compute stage and judged by the quality stage, as rackqc nightly
-    # would: the pages read what they stored. Earlier nights: prediction rows without series.
+    print(f"  store: {n_sets:,} gear sets' rows written in {time.perf_counter() - phase:.1f} s", file=sys.stderr,
+          flush=True)
+    phase = time.perf_counter()
+    # The night predicted by the compute stage, judged by the quality stage and (the first few)
+    # diagnosed by the diagnosis stage, as rackqc nightly would: the pages read what they stored.
     engine = make_engine(settings.db_url)
     series = SeriesStore(settings.series_root)
     compute(engine, series, versions_for("analytical")[0], serials[-per_night:])
     run_quality(engine, series, serials[-per_night:])
+    from rackqc.pipeline.diagnose.run import diagnose_stage
+
+    diagnose_stage(engine, series, serials[-per_night:][:DIAGNOSED], workers=1)
+    print(f"  store: the night's {per_night:,} gear sets computed, judged ({DIAGNOSED} diagnosed) by the stages "
+          f"in {time.perf_counter() - phase:.1f} s", file=sys.stderr, flush=True)
+    phase = time.perf_counter()
     with engine.begin() as conn:
+        conn.exec_driver_sql("PRAGMA synchronous=OFF")
         version = conn.execute(select(m.ModelVersion.id).where(m.ModelVersion.name == "analytical")).scalar_one()
-        error = rng.gamma(4.0, 1.5, len(rows) - 2 * per_night)
-        conn.execute(insert(m.Prediction), [
-            {"model_version_id": version, "bench_run_id": r["id"], "gear_set_serial": r["gear_set_serial"],
-             "cmm_report_id": None, "status": "ok", "input_hash": "0" * 64, "series_path": None,
-             "yoke_rms_um": float(e) if r["test"] == "rack_drive" else None,
-             "roll_rms_deg": 0.002 * float(e) if r["test"] == "rack_drive" else None,
-             "force_rms_N": float(e) if r["test"] == "rack_drive" else None,
-             "torque_rms_Nm": 0.005 * float(e) if r["test"] == "pinion_drive" else None, "computed_at": now}
-            for r, e in zip(rows[:len(rows) - 2 * per_night], error)])
+        first_id = (conn.execute(select(func.max(m.Prediction.id))).scalar() or 0) + 1
+        for lo in range(0, n_sets - per_night, CHUNK_SETS):
+            chunk = range(lo, min(lo + CHUNK_SETS, n_sets - per_night))
+            error = rng.gamma(4.0, 1.5, len(chunk))
+            _bulk(conn, m.Prediction, (
+                {"id": first_id + 2 * i + k, "model_version_id": version, "bench_run_id": 2 * i + k + 1,
+                 "gear_set_serial": serials[i], "cmm_report_id": i + 1, "status": "ok", "error": None,
+                 "input_hash": "0" * 64, "series_path": None,
+                 "yoke_rms_um": float(e) if k == 0 else None, "roll_rms_deg": 0.002 * float(e) if k == 0 else None,
+                 "force_rms_N": float(e) if k == 0 else None, "torque_rms_Nm": 0.005 * float(e) if k == 1 else None,
+                 "computed_at": now} for i, e in zip(chunk, error) for k in (0, 1)))
+        copy_diagnoses(conn, serials, night, when, first_id)
+    print(f"  store: earlier nights' predictions and every diagnosis written in {time.perf_counter() - phase:.1f} s",
+          file=sys.stderr, flush=True)
     engine.dispose()
     return data
+
+
+def copy_diagnoses(conn, serials: list[str], night: range, when, first_prediction_id: int) -> None:
+    """Every gear set the diagnosis stage did not diagnose gets one of its real diagnoses, round robin,
+    with its own run, prediction, report, station, day and batch (input hash zero: never current)."""
+    d, e = m.Diagnosis.__table__, m.DiagnosisEffect.__table__
+    templates = [dict(r) for r in conn.execute(select(d)).mappings()]
+    effects = {}
+    for r in conn.execute(select(e)).mappings():
+        effects.setdefault(r["diagnosis_id"], []).append(dict(r))
+    done = {t["gear_set_serial"] for t in templates}
+    night_predictions = dict(conn.execute(select(m.Prediction.bench_run_id, m.Prediction.id).where(
+        m.Prediction.bench_run_id.in_([2 * i + 1 for i in night]))).all())
+    next_id = max(t["id"] for t in templates) + 1
+    next_effect = (conn.execute(select(func.max(e.c.id))).scalar() or 0) + 1
+    todo = [i for i in range(len(serials)) if serials[i] not in done]
+    for lo in range(0, len(todo), CHUNK_SETS):
+        rows, found = [], []
+        for k, i in enumerate(todo[lo:lo + CHUNK_SETS]):
+            t = templates[(lo + k) % len(templates)]
+            run_id = 2 * i + 1
+            rows.append(t | {"id": next_id, "gear_set_serial": serials[i], "bench_run_id": run_id,
+                             "prediction_id": night_predictions.get(run_id, first_prediction_id + 2 * i),
+                             "cmm_report_id": i + 1, "station": f"EOL-{1 + i % 4}", "tested_on": when(i).date(),
+                             "batch": f"B{i // 100:04d}", "input_hash": "0" * 64})
+            found += [x | {"id": next_effect + j, "diagnosis_id": next_id} for j, x in enumerate(effects.get(t["id"], []))]
+            next_effect += len(effects.get(t["id"], []))
+            next_id += 1
+        _bulk(conn, m.Diagnosis, rows)
+        _bulk(conn, m.DiagnosisEffect, found)
 
 
 _OVERVIEW_READY = """
@@ -251,16 +365,6 @@ _NIGHT_READY = """
 const k = document.getElementById(arguments[0]);
 return k && k.innerText.includes('pass') ? performance.now() : null;
 """
-
-
-def year_store(work: Path, n_sets: int, per_night: int) -> tuple[Path, float]:
-    """:func:`large_store` from a freshly generated two-gear-set plant, and the seconds it took."""
-    demo = work / "demo"
-    generate_plant(work / "demo-plant", n_sets=2, seed=5)
-    run_ingest(work / "demo-plant" / "inbox", demo, None)
-    t0 = time.perf_counter()
-    data = large_store(work, n_sets, demo, per_night)
-    return data, time.perf_counter() - t0
 
 
 def bench_overview(driver, data: Path, work: Path, repeat: int) -> tuple[list[float], list[float], list[float]]:
@@ -357,22 +461,55 @@ def report(name: str, times: list[float], limit: float, load_before: float, cpus
 
 
 def bench_queries(data: Path, repeat: int) -> dict[str, list[float]]:
-    """The Overview grid's queries without a browser: seconds per call (the first call included)."""
-    from rackqc.read import queries
+    """The SQL behind every page without a browser, page by page: seconds per call (the first call
+    included), on the last night (the one the pages open on) and one of its gear sets."""
+    from rackqc.read import diagnosis, gearset, queries
     from rackqc.read.database import Store
 
     store = Store(Settings.load(data_dir=data))
+    with store.connect() as conn:
+        day = queries.test_days(conn, 1)[0]
+        serial = conn.execute(select(m.Diagnosis.gear_set_serial).where(m.Diagnosis.input_hash != "0" * 64)
+                              .order_by(m.Diagnosis.gear_set_serial)).scalar()
+        page = queries.verdict_page(conn, queries.Filters(), 0, 100)[0]["serial"].tolist()
+    night = queries.Filters(day_from=day, day_to=day)
+    with store.connect() as conn:
+        days = queries.test_days(conn)
+    ranged = queries.Filters(day_from=days[-1], day_to=days[0])   # the Statistics page's default range
+    limits = {pid: (p.limits.yoke_clearance_max_um, p.limits.roll_pp_max_deg) for pid, p in store.products().items()}
     calls = {
-        "grid, failures first, rows 0-100": lambda c: queries.verdict_page(c, queries.Filters(), 0, 100),
-        "grid, failures first, rows 5,000-5,100": lambda c: queries.verdict_page(c, queries.Filters(), 5000, 5100),
-        "grid, search 'GS-00012'": lambda c: queries.verdict_page(c, queries.Filters(serial_contains="GS-00012"), 0,
-                                                                  100),
-        "grid, sorted by yoke travel pp": lambda c: queries.verdict_page(c, queries.Filters(), 0, 100,
-                                                                         [("yoke_pp_um", "desc")]),
-        "the same page sorted by verdict in SQL (what the buckets replace)": lambda c: queries.gear_set_page(
+        # Overview
+        "overview: totals (gear sets, runs, racks)": queries.counts,
+        "overview: test days (night picker)": queries.test_days,
+        "overview: trend by day": lambda c: queries.trend(c, "day", limits),
+        "overview: the night's stored flags": lambda c: queries.quality_summary(c, night),
+        "overview: the night's stored diagnoses (prevalence)": lambda c: diagnosis.stored_population(c, night, None),
+        "overview: grid, failures first, rows 0-100": lambda c: queries.verdict_page(c, queries.Filters(), 0, 100),
+        "overview: grid, failures first, rows 5,000-5,100": lambda c: queries.verdict_page(c, queries.Filters(),
+                                                                                           5000, 5100),
+        "overview: grid, the page's missing effects": lambda c: queries.missing_effects(c, page),
+        "overview: grid, search 'GS-00012'": lambda c: queries.verdict_page(
+            c, queries.Filters(serial_contains="GS-00012"), 0, 100),
+        "overview: grid, sorted by yoke travel pp": lambda c: queries.verdict_page(c, queries.Filters(), 0, 100,
+                                                                                   [("yoke_pp_um", "desc")]),
+        "(the grid sorted by verdict in SQL, what the buckets replace)": lambda c: queries.gear_set_page(
             c, queries.Filters(), 0, 100, extra=queries.verdict_columns(),
             default_order=(queries.verdict_columns()["verdict_rank"].asc(),)),
-        "model error per stored version": queries.model_version_errors,
+        # Gear set (SQL and its Parquet files)
+        "gear set: the gear set, runs, report, predictions, flags": lambda c: gearset.load_gear_set(store, serial),
+        # Diagnose
+        "diagnose: the gear set's stored diagnosis": lambda c: queries.stored_diagnosis(c, serial),
+        "diagnose: the night's population by station": lambda c: diagnosis.stored_population(c, night, "station"),
+        # Models
+        "models: error per stored version (whole store)": queries.model_version_errors,
+        "models: the night's errors per version": lambda c: queries.version_run_errors(c, filters=night),
+        "models: the gear set's errors per version": lambda c: queries.version_run_errors(c, serials=[serial]),
+        # Statistics (its default range: the test days its picker lists, up to 120)
+        "statistics: batches and stations": lambda c: (queries.distinct_values(c, "batch"),
+                                                       queries.distinct_values(c, "station")),
+        "statistics: capability of the default range": lambda c: queries.capability(c, ranged),
+        "statistics: classes and checks of the default range": lambda c: (queries.stored_classes(c, ranged),
+                                                              queries.stored_flag_counts(c, ranged)),
     }
     out = {}
     for name, call in calls.items():
@@ -395,6 +532,9 @@ def main() -> None:
                         help="gear sets in all (benchmarks/run.sh's QUICK size), instead of a night's times nights")
     parser.add_argument("--repeat", type=int, default=10)
     parser.add_argument("--only", choices=["gear-set", "overview", "pages", "queries"], default=None)
+    parser.add_argument("--store-cache", type=Path, default=None,
+                        help="folder to build the large store in once and reuse on later runs of the same size "
+                             "(e.g. ~/.cache/rackqc-bench); default: a temporary one, removed afterwards")
     args = parser.parse_args()
     if args.sets is not None:
         args.sets_per_night = min(args.sets_per_night, args.sets)
@@ -410,9 +550,13 @@ def main() -> None:
                 report(f"gear-set page, {SAMPLES:,}-sample run", times, GEAR_SET_LIMIT_S, load, cpus)
             if args.only == "gear-set":
                 return
-            data, built = year_store(work, n_sets, args.sets_per_night)
-            print(f"(store of {n_sets:,} gear sets, {args.sets_per_night:,} a night for {args.nights} nights, "
-                  f"written in {built:.1f} s)")
+            cpu0, load = time.process_time(), os.getloadavg()[0]
+            data, built, reused = cached_store(args.store_cache, work, n_sets, args.sets_per_night)
+            print(f"(store of {n_sets:,} gear sets, {args.sets_per_night:,} a night for {args.nights} nights: "
+                  + (f"reused from {data}" if reused else
+                     f"written in {built:.1f} s wall, {time.process_time() - cpu0:.1f} s CPU of this process, "
+                     f"load average {load:.1f} before, {os.getloadavg()[0]:.1f} after"
+                     + (f"; kept in {data} for the next run" if args.store_cache else "")) + ")", flush=True)
             if args.only in (None, "queries"):
                 load = os.getloadavg()[0]
                 for name, times in bench_queries(data, args.repeat).items():

@@ -6,8 +6,10 @@ Runs the demo's nightly job into a temporary folder, stores the model version
 with the demo's hidden effect (``rackqc compute --effects pinion_runout``) so the
 Models page has an error-by-effect chart to read, serves the dashboard from this
 process, and photographs each page in headless Chromium once it has settled: the
-Overview, the gear set that fails (its badge), the Diagnose page of a gear set
-(its concluded effects switched on) and the Models page of the same gear set.
+Overview, the gear set that fails (its badge, the multibody roll explained), the
+Diagnose page of a gear set (its stored diagnosis, the concluded effects switched on, the
+night's stored population), the Models page of the same gear set, and Statistics with
+every row of its table.
 """
 
 from __future__ import annotations
@@ -63,12 +65,18 @@ def text(driver, component_id) -> str:
 
 
 def photograph(driver, path: Path) -> None:
-    height = driver.execute_script("return document.documentElement.scrollHeight")
-    driver.set_window_size(WIDTH, min(height + 40, 4000))
-    # A grid with autoHeight lays its rows out again for the new window: measure once more.
-    time.sleep(1.0)
-    height = driver.execute_script("return document.documentElement.scrollHeight")
-    driver.set_window_size(WIDTH, min(height + 40, 4000))
+    """The whole page: the window grown until the page's height stops changing (a grid with
+    autoHeight lays its rows out again for each new window, so one measurement cut the Statistics
+    table off)."""
+    height = 0
+    for _ in range(8):
+        now = driver.execute_script("return Math.max(document.documentElement.scrollHeight, "
+                                    "document.body.scrollHeight)")
+        if now == height:
+            break
+        height = now
+        driver.set_window_size(WIDTH, min(height + 140, 6000))   # + the window's own frame
+        time.sleep(1.0)
     driver.execute_script("window.scrollTo(0, 0);")
     time.sleep(0.5)
     driver.save_screenshot(str(path))
@@ -102,13 +110,15 @@ def main() -> None:
             until(driver, lambda d: any(n.startswith("analytical+")
                                         for n in trace_names(d, ids.graph(ids.GS_TRACES))))
             until(driver, lambda d: "stored model version" in text(d, ids.GS_MULTIBODY_STATUS).lower())
+            # The demo's night predicted with both models: the multibody roll and why it has spikes.
+            until(driver, lambda d: d.find_elements("id", ids.GS_ROLL_EXPLANATION))
             settle(driver)
             photograph(driver, args.out / "dashboard-gear-set.png")
 
             driver.get(f"{url}/diagnose?serial={SERIAL}")
             until(driver, lambda d: "→" in text(d, ids.DG_ERROR_TEXT))   # the concluded effects start ticked
-            driver.find_element("id", ids.DG_POP_RUN).click()
-            until(driver, lambda d: "diagnosed" in text(d, ids.DG_POP_STATUS))
+            until(driver, lambda d: "stored diagnosis" in text(d, ids.DG_MESSAGE))
+            until(driver, lambda d: "stored them" in text(d, ids.DG_POP_STATUS))   # read from the night
             settle(driver)
             photograph(driver, args.out / "dashboard-diagnose.png")
 

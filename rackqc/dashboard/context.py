@@ -28,3 +28,13 @@ def gear_set_view(session: str | None, serial: str):
     from rackqc.read.gearset import load_gear_set
 
     return session_cache().get(session, ("view", serial), lambda: load_gear_set(store(), serial))
+
+
+def per_store_state(key, query):
+    """``query(conn)`` once for the store's present content, shared by every session: an aggregate
+    over the whole store (totals, trends, errors per version) changes only when a stage writes
+    (rackqc.read.queries.store_stamp), so a fresh session reads it from the disk cache."""
+    from rackqc.read.queries import store_stamp
+
+    with store().connect() as conn:
+        return session_cache().get(None, ("store", key, store_stamp(conn)), lambda: query(conn))

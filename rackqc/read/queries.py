@@ -832,3 +832,14 @@ def missing_effects(conn: Connection, serials: Sequence[str], model_version: str
     for serial, effect in conn.execute(stmt):
         out.setdefault(serial, []).extend([effect] if effect else [])
     return out
+
+
+def store_stamp(conn: Connection) -> tuple:
+    """What changes whenever a stage writes: the largest id of the ingest log, bench runs,
+    predictions, flags and diagnoses (each the end of its primary key's index, microseconds). An
+    aggregate over the year (the totals, the trend, the error per model version) keyed by it is
+    computed once per night's data, not once per visit."""
+    tables = [m.IngestLog, m.BenchRun, m.Prediction, m.QualityFlag, m.Diagnosis]
+    present = set(inspect(conn).get_table_names())
+    return tuple(conn.execute(select(func.max(t.id))).scalar() if t.__tablename__ in present else None
+                 for t in tables)

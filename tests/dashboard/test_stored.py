@@ -190,3 +190,26 @@ def test_a_stored_diagnosis_is_read_while_its_inputs_are_current(night):
         assert not stale.current and "inputs have changed" in stale.stale
     finally:
         other.engine.dispose()
+
+
+def test_the_store_stamp_changes_when_a_stage_writes(plant_inbox, tmp_path):
+    """Aggregates over the whole store are cached per stamp (rackqc.dashboard.context.per_store_state):
+    a stamp that missed a stage's write would show yesterday's totals and trends."""
+    from rackqc.pipeline.stages import run_compute, run_quality
+
+    data = ingest_copy(plant_inbox, tmp_path)
+    s = Store(Settings.load(data_dir=data))
+    try:
+        stamps = []
+        for stage in (lambda: None, lambda: run_compute(data, None), lambda: run_quality(data, None)):
+            stage()
+            with s.connect() as conn:
+                stamps.append(queries.store_stamp(conn))
+        ingested, computed, judged = stamps
+        assert ingested[:2] != (None, None) and ingested[2:] == (None, None, None)
+        assert computed[2] is not None and computed != ingested
+        assert judged[3] is not None and judged != computed
+        with s.connect() as conn:
+            assert queries.store_stamp(conn) == judged   # nothing written, the same stamp
+    finally:
+        s.engine.dispose()

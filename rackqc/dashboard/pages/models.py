@@ -12,7 +12,7 @@ from dash import Input, Output, State, callback, dcc, html, no_update
 
 from rackqc.dashboard import figures, ids
 from rackqc.dashboard.components import gear_set_links, graph_card, message, page_header
-from rackqc.dashboard.context import session_cache, store
+from rackqc.dashboard.context import per_store_state, session_cache, store
 from rackqc.domain.channels import CHANNELS, PREDICTED, shown
 from rackqc.read import queries
 from rackqc.read.gearset import load_selection
@@ -66,8 +66,9 @@ def _versions():
     if store().missing_tables(("model_versions", "predictions")):
         return message("No model versions are stored in this store yet: the compute stage (`rackqc compute`, "
                        "part of `rackqc nightly`) stores them.", "warning")
+    # Every prediction of the store aggregated: once per store content, shared by every session.
+    table = per_store_state("model_version_errors", queries.model_version_errors)
     with store().connect() as conn:
-        table = queries.model_version_errors(conn)
         days = queries.test_days(conn, 1)
         # The latest night's gear sets: a distribution per version, not every run of the year in pandas.
         night = queries.Filters(day_from=days[0], day_to=days[0]) if days else queries.Filters()

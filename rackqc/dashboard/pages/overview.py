@@ -11,7 +11,7 @@ from dash import Input, Output, State, callback, dcc, html, no_update
 
 from rackqc.dashboard import figures, ids
 from rackqc.dashboard.components import after_drawn, flag_summary, graph_card, message, page_header
-from rackqc.dashboard.context import session_cache, store
+from rackqc.dashboard.context import per_store_state, session_cache, store
 from rackqc.domain.channels import CHANNELS, rounded
 from rackqc.read import queries
 from rackqc.read.gearset import stored_flag, verdict
@@ -63,7 +63,8 @@ COLUMNS = [
 def layout(serial: str = "", **_query):
     with store().connect() as conn:
         days = queries.test_days(conn)
-        totals = queries.counts(conn)
+    # Three COUNT(*) over the year: once per store content, not once per visit.
+    totals = per_store_state("counts", queries.counts)
     options = [{"label": d.isoformat(), "value": d.isoformat()} for d in days]
     return html.Div([
         page_header("Overview", "Last night's production: how many gear sets passed, which ones the model "
@@ -166,8 +167,9 @@ after_drawn(ids.OV_DRAWN, ids.OV_TREND, State(ids.OV_DAY, "value"))
 def trend(by):
     products = store().products()
     limits = {pid: (p.limits.yoke_clearance_max_um, p.limits.roll_pp_max_deg) for pid, p in products.items()}
-    with store().connect() as conn:
-        frame = queries.trend(conn, by or "day", limits)
+    # 60 nights of gear sets each with its latest runs (1.3 s at 100,000 gear sets on a loaded
+    # machine): the same for every visitor until a stage writes.
+    frame = per_store_state(("trend", by or "day"), lambda c: queries.trend(c, by or "day", limits))
     yoke = min((lim[0] for lim in limits.values()), default=None)
     return figures.trend_figure(frame, by or "day", yoke)
 

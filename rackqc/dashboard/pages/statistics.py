@@ -13,7 +13,7 @@ from dash import Input, Output, State, callback, dcc, html
 
 from rackqc.dashboard import figures, ids
 from rackqc.dashboard.components import graph_card, message, page_header
-from rackqc.dashboard.context import session_cache, store
+from rackqc.dashboard.context import per_store_state, session_cache, store
 from rackqc.domain.channels import CMM_CHARACTERISTICS, Quantity, rounded, symbol
 from rackqc.read import queries
 
@@ -73,8 +73,10 @@ def _filters(start, end, batch, station) -> queries.Filters:
           Input(ids.ST_DAYS, "start_date"), Input(ids.ST_DAYS, "end_date"), Input(ids.ST_BATCH, "value"),
           Input(ids.ST_STATION, "value"))
 def capability(start, end, batch, station):
-    with store().connect() as conn:
-        moments = queries.capability(conn, _filters(start, end, batch, station))
+    # Moments of every CMM value of the selection (1.7 s over 2,000 racks' values on a loaded
+    # machine): the same for every visitor until a stage writes.
+    filters = _filters(start, end, batch, station)
+    moments = per_store_state(("capability", filters), lambda conn: queries.capability(conn, filters))
     table = figures.capability_table(moments)
     return figures.capability_figure(table, CAPABILITY_TARGET), capability_rows(table)
 
