@@ -2,6 +2,13 @@
 
     python benchmarks/bench_dashboard.py [--sets-per-night 2000] [--nights 365] [--repeat 10]
                                          [--only gear-set|overview|pages|queries] [--sets N]
+                                         [--store-cache DIR]
+
+The large store (2,000 gear sets a night for 365 nights: 730,000 gear sets, 1.46 million bench
+runs and predictions, 730,000 stored diagnoses) is written once into ``--store-cache DIR`` and
+reused by later runs of the same size while the code that writes it is unchanged (its name
+carries the size, the migration head and a hash of that code); without it, into a temporary
+folder removed afterwards. Writing it prints each phase's wall time.
 
 1. Gear-set page: a 12,000-sample rack-drive run (a generated plant's run
    resampled to twice its rate), from navigation start until the measured and
@@ -17,14 +24,18 @@
 3. Every page over the same store (issue 17: ≤ 1.5 s warm, ≤ 3 s on a fresh session): Overview
    (trend and the first rows, with their stored verdicts), Gear set (badge and traces of one of the
    last night's gear sets, its stored analytical prediction read from Parquet), Diagnose (the page
-   and its serial checked; the diagnosis itself is computed, not stored, and timed on its own),
+   and its serial checked; then its stored diagnosis and the night's stored population drawn),
    Models (the error-by-effect chart from the stored versions), Statistics (capability table and
    yield). Fresh: a new Dash session each visit (the session cache cold); warm: the same session again.
    The last night's gear sets are ingested-like rows with their series, predicted by the real compute
    stage and judged by the real quality stage; the other nights carry prediction rows without series.
-4. The Overview grid's queries on their own (``--only queries``), against the warm limit: the
-   failures-first page by bucket, a deep page, the search, a sort, and the same page sorted by
-   verdict in SQL, which the buckets replace.
+4. The SQL behind every page on its own (``--only queries``), against the warm limit, page by
+   page: the Overview's totals, night picker, trend, night's flags and stored diagnoses, grid
+   pages (failures first by bucket, a deep page, the search, a sort, their missing effects; and
+   the same page sorted by verdict in SQL, which the buckets replace), the gear set as the page
+   loads it, the Diagnose page's stored diagnosis and population, the Models page's errors, the
+   Statistics page's lists, capability, classes and checks. Several of them are cached per store
+   content by the pages (rackqc.dashboard.context.per_store_state): this times their first visit.
 
 Printed as ratios to the limits (< 1 passes): median, 95th percentile and worst visit, with
 the machine's load average before and after (browser and server share its cores).
@@ -35,6 +46,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import hashlib
+import inspect
 import itertools
 import json
 import os
@@ -195,10 +207,11 @@ def _bulk(conn, model, rows) -> int:
 
 
 def store_key(n_sets: int, per_night: int) -> str:
-    """The cached store's name: its size, the migration head and this file's content (a change of
-    how the store is written builds it again)."""
+    """The cached store's name: its size, the migration head and the code that writes it (a change
+    of how the store is written builds it again; a change of how it is timed does not)."""
     head = max(f.name.split("_")[0] for f in MIGRATIONS.glob("0*.py"))
-    digest = hashlib.sha256(Path(__file__).read_bytes()).hexdigest()[:12]
+    code = "".join(inspect.getsource(f) for f in (_bulk, large_store, copy_diagnoses))
+    digest = hashlib.sha256(code.encode()).hexdigest()[:12]
     return f"year-{n_sets}-{per_night}-{head}-{digest}"
 
 
@@ -408,7 +421,9 @@ def page_checks(serial: str) -> dict[str, tuple[str, list]]:
                                                      (_GRAPH_READY, [dom_id(ids.graph(ids.GS_TRACES))])]),
         "diagnose (page, serial checked)": (f"/diagnose?serial={serial}",
                                             [(_text_ready(ids.DG_LINKS, serial), [])]),
-        "diagnose (the diagnosis, computed)": (f"/diagnose?serial={serial}", [(_GRID_READY, [ids.DG_CANDIDATES])]),
+        "diagnose (the stored diagnosis and the night's population)": (
+            f"/diagnose?serial={serial}", [(_GRID_READY, [ids.DG_CANDIDATES]),
+                                           (_text_ready(ids.DG_POP_STATUS, "stored them"), [])]),
         "models": (f"/models?serial={serial}", [(_GRAPH_READY, [dom_id(ids.graph(ids.MD_VERSIONS + "-ladder"))]),
                                                (_text_ready(ids.MD_SERIAL, serial), [])]),
         "statistics": ("/statistics", [(_GRID_READY, [ids.ST_CAPABILITY_TABLE]),
@@ -430,7 +445,9 @@ def bench_pages(driver, data: Path, work: Path, repeat: int) -> dict[str, dict[s
     """Per page, the fresh-session and warm visits (seconds)."""
     engine = make_engine(Settings.load(data_dir=data).db_url)
     with engine.connect() as conn:
-        serial = conn.execute(select(m.QualityFlag.gear_set_serial).order_by(m.QualityFlag.id.desc())).scalar()
+        # One of the last night's gear sets the diagnosis stage diagnosed (its stored report is current).
+        serial = conn.execute(select(m.Diagnosis.gear_set_serial).where(m.Diagnosis.input_hash != "0" * 64)
+                              .order_by(m.Diagnosis.gear_set_serial.desc())).scalar()
     engine.dispose()
     app = create_app(Settings.load(data_dir=data), cache_dir=work / "cache-pages")
     out: dict[str, dict[str, list[float]]] = {}

@@ -12,8 +12,8 @@ from dash import Input, Output, State, callback, dcc, html, no_update
 from rackqc.dashboard import figures, ids
 from rackqc.dashboard.components import gear_set_links, graph_card, message, page_header, serial_in_url, url_sink
 from rackqc.dashboard.context import gear_set_view, session_cache, store
-from rackqc.domain.channels import CHANNELS as BENCH_CHANNELS
 from rackqc.domain.channels import BY_SHORT, BenchTest, finding_words
+from rackqc.domain.channels import CHANNELS as BENCH_CHANNELS
 from rackqc.read import queries
 from rackqc.read.gearset import NotInStore, load_selection
 
@@ -218,9 +218,9 @@ def population_warnings(groups: list[dict], by: str) -> html.Div | None:
     """Effects concluded in most gear sets of a group with parameters that do not vary as their physics
     would (rackqc.pipeline.diagnose.population.physics_warnings), one line each, in words."""
     lines = [html.Li([html.B(f"{w['effect']} concluded in most gear sets of {by} {g['group']}"),
-                      f" ({100 * w['missing_share']:.0f} % of {g['n_sets']}) with parameters that do not vary like "
-                      f"its physics (size spread {100 * w['size_cv']:.0f} % of its mean): probably a model error, "
-                      "not the pinions."], className="population-warning", title=w["description"])
+                      (f" ({100 * w['missing_share']:.0f} % of {g['n_sets']}) with parameters that do not vary like "
+                       f"its physics (size spread {100 * w['size_cv']:.0f} % of its mean): probably a model error, "
+                       "not the pinions.")], className="population-warning", title=w["description"])
              for g in groups for w in g.get("warnings", [])]
     return html.Div([html.H4("Probable model errors"), html.Ul(lines)],
                     className="message message-warning") if lines else None
