@@ -667,9 +667,13 @@ def version_run_errors(conn: Connection, serials: Sequence[str] | None = None, f
     (``yoke_rms_um`` ...), the version's effects and ``params_source`` (baselines in sample, versions
     with effects out of sample: docs/models.md). ``serials`` or ``filters`` narrow the gear sets."""
     mv, p = m.ModelVersion, m.Prediction
+    # ``status || ''``: not a column SQLite can look up in ix_predictions_status, which it otherwise
+    # picks (no statistics) and walks for every ok prediction of the year: 0.58 s for one gear set
+    # of 730,000 instead of its few rows through ix_predictions_gear_set_serial.
+    ok = (p.status.concat("") == "ok") if serials is not None or filters is not None else (p.status == "ok")
     stmt = (select(mv.name.label("version"), mv.model, mv.effects, mv.params_source, mv.created_at,
                    p.gear_set_serial, p.bench_run_id, p.yoke_rms_um, p.roll_rms_deg, p.force_rms_N, p.torque_rms_Nm)
-            .join(p, (p.model_version_id == mv.id) & (p.status == "ok")).order_by(mv.created_at, mv.id))
+            .join(p, (p.model_version_id == mv.id) & ok).order_by(mv.created_at, mv.id))
     if serials is not None:
         stmt = stmt.where(p.gear_set_serial.in_(list(serials)))
     if filters is not None:
