@@ -14,7 +14,7 @@ from rackqc.dashboard.components import gear_set_links, graph_card, message, pag
 from rackqc.dashboard.context import gear_set_view, session_cache, store
 from rackqc.domain.channels import BY_SHORT, BenchTest, finding_words
 from rackqc.domain.channels import CHANNELS as BENCH_CHANNELS
-from rackqc.read import queries
+from rackqc.read import diagnosis, queries
 from rackqc.read.gearset import NotInStore, load_selection
 
 dash.register_page(__name__, path="/diagnose", name="Diagnose", title="rackqc · Diagnose", order=2)
@@ -106,8 +106,6 @@ def run_diagnosis(_clicks, _submit, serial, session):
     """The gear set's diagnosis in a plain callback: the night's stored report when it is the one of
     the gear set's current inputs (an indexed read), else computed here (about 0.3 s) and said so.
     A typo is answered at once. No background job: nothing is forked from the threaded server."""
-    from rackqc.read import diagnosis
-
     serial = (serial or "").strip()
     if not serial:
         return message("Type a gear-set serial and press Diagnose.", "info"), None, [], [], None, None
@@ -164,8 +162,6 @@ serial_in_url(ids.DG_STATE)
           State(ids.SESSION, "data"), background=True, prevent_initial_call=True,
           running=[(Output(ids.DG_ERROR_TEXT, "children"), "Refitting…", None)])
 def switch_effects(state, effects, channel, session):
-    from rackqc.read import diagnosis
-
     if not state:
         return no_update, no_update, no_update, ""
     serial, effects = state["serial"], sorted(effects or [])
@@ -197,8 +193,6 @@ def stored_population(day, by):
     """The day's population as the night's diagnosis stage stored it: counted from ``diagnoses`` and
     ``diagnosis_effects`` (a plain callback, one indexed read of the night), with the warnings of
     effects concluded as a model error would be."""
-    from rackqc.read import diagnosis
-
     if not day:
         return figures.empty_figure("no test day"), message("No bench runs in the store yet.", "warning"), None
     night = queries.Filters(day_from=date.fromisoformat(day), day_to=date.fromisoformat(day))
@@ -235,8 +229,6 @@ def population_warnings(groups: list[dict], by: str) -> html.Div | None:
           running=[(Output(ids.DG_POP_RUN, "disabled"), True, False)])
 def population(set_progress, _clicks, day, by, session):
     """The day's gear sets diagnosed again by this page (up to :data:`POPULATION_LIMIT`), on request."""
-    from rackqc.read import diagnosis
-
     if not day:
         return figures.empty_figure("no test day"), message("No bench runs in the store yet.", "warning"), None
 

@@ -13,7 +13,7 @@ from rackqc.dashboard import figures, ids
 from rackqc.dashboard.components import after_drawn, flag_summary, graph_card, message, page_header
 from rackqc.dashboard.context import per_store_state, session_cache, store
 from rackqc.domain.channels import CHANNELS, rounded
-from rackqc.read import queries
+from rackqc.read import diagnosis, queries  # the diagnosis library (3.5 s) at the server's start, not in a request
 from rackqc.read.gearset import stored_flag, verdict
 
 dash.register_page(__name__, path="/", name="Overview", title="rackqc · Overview", order=0)
@@ -219,13 +219,11 @@ def missing_effects_words(effects: list[str] | None) -> str:
 def night_effects(_drawn, day):
     """The night's prevalence of each missing effect, read from the stored diagnoses (an indexed read
     of the night's rows: nothing is diagnosed here)."""
-    from rackqc.read.diagnosis import stored_population
-
     if not day:
         return figures.empty_figure("no bench runs in the store yet")
     night = queries.Filters(day_from=date.fromisoformat(day), day_to=date.fromisoformat(day))
     with store().connect() as conn:
-        groups = stored_population(conn, night, None)
+        groups = diagnosis.stored_population(conn, night, None)
     if not groups:
         return figures.empty_figure("the night stored no diagnosis (rackqc nightly diagnoses every gear set)")
     return figures.population_figure([g | {"group": day} for g in groups], "night",

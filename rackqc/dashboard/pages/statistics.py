@@ -35,8 +35,9 @@ CAPABILITY_COLUMNS = [
 def layout(**_query):
     with store().connect() as conn:
         days = queries.test_days(conn)
-        batches = queries.distinct_values(conn, "batch")
-        stations = queries.distinct_values(conn, "station")
+    # Every batch of the year (7,300 at 2,000 gear sets a night): 0.5 s of SQL, once per store content.
+    batches = per_store_state(("distinct", "batch"), lambda conn: queries.distinct_values(conn, "batch"))
+    stations = per_store_state(("distinct", "station"), lambda conn: queries.distinct_values(conn, "station"))
     first, last = (days[-1], days[0]) if days else (None, None)
     return html.Div([
         page_header("Statistics", "Quality of a selection of production: how many racks reach each ISO 1328-1 "
