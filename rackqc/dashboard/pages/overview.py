@@ -11,9 +11,9 @@ from dash import Input, Output, State, callback, dcc, html, no_update
 
 from rackqc.dashboard import figures, ids
 from rackqc.dashboard.components import after_drawn, flag_summary, graph_card, message, page_header
-from rackqc.dashboard.context import session_cache, store
+from rackqc.dashboard.context import per_store_state, session_cache, store
 from rackqc.domain.channels import CHANNELS, rounded
-from rackqc.read import queries
+from rackqc.read import diagnosis, queries  # the diagnosis library (3.5 s) at the server's start, not in a request
 from rackqc.read.gearset import stored_flag, verdict
 
 dash.register_page(__name__, path="/", name="Overview", title="rackqc · Overview", order=0)
@@ -49,6 +49,8 @@ COLUMNS = [
      "tooltipField": "failing_reasons"},
     {"field": "iso_class", "headerName": "ISO 1328-1 class", "width": 140, "type": "numericColumn",
      "sortable": False},
+    {"field": "missing_effects", "headerName": "Missing effects (night's diagnosis)", "width": 230,
+     "sortable": False, "tooltipField": "missing_effects"},
     {"field": "tested_at", "headerName": "Tested at", "width": 170},
     {"field": "station", "headerName": "Station", "width": 100},
     {"field": "batch", "headerName": "Batch", "width": 200, "tooltipField": "batch_note"},
@@ -61,7 +63,8 @@ COLUMNS = [
 def layout(serial: str = "", **_query):
     with store().connect() as conn:
         days = queries.test_days(conn)
-        totals = queries.counts(conn)
+    # Three COUNT(*) over the year: once per store content, not once per visit.
+    totals = per_store_state("counts", queries.counts)
     options = [{"label": d.isoformat(), "value": d.isoformat()} for d in days]
     return html.Div([
         page_header("Overview", "Last night's production: how many gear sets passed, which ones the model "
@@ -78,6 +81,9 @@ def layout(serial: str = "", **_query):
         html.Div([graph_card(ids.OV_FLAGS, figures.empty_figure("judging the night's gear sets…")),
                   graph_card(ids.OV_WORST, figures.empty_figure("comparing measurement and model…"),
                              "Click a bar to open that gear set.")], className="row"),
+        graph_card(ids.OV_EFFECTS, figures.empty_figure("reading the night's stored diagnoses…"),
+                   "Against the analytical model, as the night's diagnosis stage stored it; the table's column "
+                   "\"Missing effects\" names them per gear set, the Diagnose page explains one."),
         html.Div([html.Label("Trend by"),
                   dcc.RadioItems(id=ids.OV_TREND_BY, value="day", inline=True,
                                  options=[{"label": " day", "value": "day"}, {"label": " station", "value": "station"},
@@ -161,8 +167,9 @@ after_drawn(ids.OV_DRAWN, ids.OV_TREND, State(ids.OV_DAY, "value"))
 def trend(by):
     products = store().products()
     limits = {pid: (p.limits.yoke_clearance_max_um, p.limits.roll_pp_max_deg) for pid, p in products.items()}
-    with store().connect() as conn:
-        frame = queries.trend(conn, by or "day", limits)
+    # 60 nights of gear sets each with its latest runs (1.3 s at 100,000 gear sets on a loaded
+    # machine): the same for every visitor until a stage writes.
+    frame = per_store_state(("trend", by or "day"), lambda c: queries.trend(c, by or "day", limits))
     yoke = min((lim[0] for lim in limits.values()), default=None)
     return figures.trend_figure(frame, by or "day", yoke)
 
@@ -194,7 +201,33 @@ def rows(request):
     with store().connect() as conn:
         frame, total = queries.verdict_page(conn, queries.Filters(serial_contains=text),
                                             request.get("startRow", 0), request.get("endRow", BLOCK_ROWS), sort)
+        missing = queries.missing_effects(conn, frame["serial"].tolist())
+    frame["missing_effects"] = [missing_effects_words(missing.get(s)) for s in frame["serial"]]
     return {"rowData": grid_rows(frame), "rowCount": total}
+
+
+def missing_effects_words(effects: list[str] | None) -> str:
+    """A gear set's stored diagnosis in the table: the effects it concluded missing, or why none."""
+    if effects is None:
+        return "— (not diagnosed)"
+    return ", ".join(effects) if effects else "none"
+
+
+
+@callback(Output(ids.graph(ids.OV_EFFECTS), "figure"), Input(ids.OV_DRAWN, "data"), Input(ids.OV_DAY, "value"),
+          prevent_initial_call=True)
+def night_effects(_drawn, day):
+    """The night's prevalence of each missing effect, read from the stored diagnoses (an indexed read
+    of the night's rows: nothing is diagnosed here)."""
+    if not day:
+        return figures.empty_figure("no bench runs in the store yet")
+    night = queries.Filters(day_from=date.fromisoformat(day), day_to=date.fromisoformat(day))
+    with store().connect() as conn:
+        groups = diagnosis.stored_population(conn, night, None)
+    if not groups:
+        return figures.empty_figure("the night stored no diagnosis (rackqc nightly diagnoses every gear set)")
+    return figures.population_figure([g | {"group": day} for g in groups], "night",
+                                     title=f"Effects the model misses on {day} (stored diagnoses)")
 
 
 def grid_rows(frame: pd.DataFrame) -> list[dict]:

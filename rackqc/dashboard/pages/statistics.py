@@ -13,7 +13,7 @@ from dash import Input, Output, State, callback, dcc, html
 
 from rackqc.dashboard import figures, ids
 from rackqc.dashboard.components import graph_card, message, page_header
-from rackqc.dashboard.context import session_cache, store
+from rackqc.dashboard.context import per_store_state, session_cache, store
 from rackqc.domain.channels import CMM_CHARACTERISTICS, Quantity, rounded, symbol
 from rackqc.read import queries
 
@@ -35,8 +35,9 @@ CAPABILITY_COLUMNS = [
 def layout(**_query):
     with store().connect() as conn:
         days = queries.test_days(conn)
-        batches = queries.distinct_values(conn, "batch")
-        stations = queries.distinct_values(conn, "station")
+    # Every batch of the year (7,300 at 2,000 gear sets a night): 0.5 s of SQL, once per store content.
+    batches = per_store_state(("distinct", "batch"), lambda conn: queries.distinct_values(conn, "batch"))
+    stations = per_store_state(("distinct", "station"), lambda conn: queries.distinct_values(conn, "station"))
     first, last = (days[-1], days[0]) if days else (None, None)
     return html.Div([
         page_header("Statistics", "Quality of a selection of production: how many racks reach each ISO 1328-1 "
@@ -73,8 +74,10 @@ def _filters(start, end, batch, station) -> queries.Filters:
           Input(ids.ST_DAYS, "start_date"), Input(ids.ST_DAYS, "end_date"), Input(ids.ST_BATCH, "value"),
           Input(ids.ST_STATION, "value"))
 def capability(start, end, batch, station):
-    with store().connect() as conn:
-        moments = queries.capability(conn, _filters(start, end, batch, station))
+    # Moments of every CMM value of the selection (1.7 s over 2,000 racks' values on a loaded
+    # machine): the same for every visitor until a stage writes.
+    filters = _filters(start, end, batch, station)
+    moments = per_store_state(("capability", filters), lambda conn: queries.capability(conn, filters))
     table = figures.capability_table(moments)
     return figures.capability_figure(table, CAPABILITY_TARGET), capability_rows(table)
 
