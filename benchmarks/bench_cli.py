@@ -1,13 +1,14 @@
 """Speed of the command line as a user meets it, against the limits of issue 18.
 
-    python benchmarks/bench_cli.py [--sets 500000] [--repeat 3]
+    python benchmarks/bench_cli.py [--sets 730000] [--repeat 3] [--store-cache DIR]
 
 1. ``rackqc --help`` and every command's ``--help``: a fresh process each, best of
    ``--repeat``. Limit 1 s.
 2. ``rackqc diagnose --serial S`` on a store of a year of a plant's gear sets: 2,000 a day
-   for 250 days by default (``--sets``), written straight into SQLite by the dashboard
-   benchmark's ``large_store`` (two bench runs, a rack and a CMM report each; the last
-   night's gear sets with the CMM values and series of the committed demo plant). S is
+   for 365 days by default (``--sets``), the dashboard benchmark's store (``large_store``:
+   two bench runs, a rack, a CMM report and stored predictions and diagnoses each; the
+   last night's gear sets with the CMM values and series of a generated plant), built once
+   into ``--store-cache`` and shared with ``bench_dashboard.py --store-cache``. S is
    one of that night's gear sets, diagnosed by the nightly diagnosis stage as every
    night's are. Limit 2 s, for both ways the command answers:
    - the morning's case: the night's stored diagnosis, current for these inputs, read back;
@@ -38,7 +39,7 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_dashboard import large_store  # noqa: E402  (one way to write a large store)
+from bench_dashboard import SETS_PER_NIGHT, cached_store  # noqa: E402  (one way to write a large store)
 
 HELP_LIMIT_S = 1.0
 DIAGNOSE_LIMIT_S = 2.0
@@ -97,8 +98,10 @@ def load() -> float:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sets", type=int, default=500_000, help="gear sets in the store (default: a year, "
-                                                                  "2,000 a day for 250 days)")
+    parser.add_argument("--sets", type=int, default=365 * SETS_PER_NIGHT,
+                        help="gear sets in the store (default: a year, 2,000 a day for 365 days)")
+    parser.add_argument("--store-cache", type=Path, default=None,
+                        help="folder that keeps the store between runs (bench_dashboard.py's, shared)")
     parser.add_argument("--repeat", type=int, default=3)
     args = parser.parse_args()
     print(f"load average before: {load():.2f}")
@@ -114,7 +117,6 @@ def main() -> None:
           f"{worst_cpu:.3f} s (ratio {worst_cpu / HELP_LIMIT_S:.2f}) -> "
           f"{'within' if worst_wall <= HELP_LIMIT_S else 'OVER'} the limit in wall time")
 
-    from rackqc.cli.demo import run_demo
     from rackqc.pipeline.stages import run_diagnose_stage
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -122,10 +124,9 @@ def main() -> None:
         cwd = os.getcwd()
         os.chdir(work)                     # the demo writes nothing outside its data folder, but be sure
         try:
-            run_demo(work / "demo")
-            t0 = time.perf_counter()
-            data = large_store(work / "large", args.sets, work / "demo")
-            print(f"store of {args.sets} gear sets written in {time.perf_counter() - t0:.0f} s")
+            data, built, reused = cached_store(args.store_cache, work, args.sets, SETS_PER_NIGHT)
+            print(f"store of {args.sets} gear sets " + ("reused from " + str(data) if reused else
+                                                       f"written in {built:.0f} s"))
         finally:
             os.chdir(cwd)
         serial = f"GS-{args.sets - 1:07d}"
