@@ -19,7 +19,7 @@ from rackqc.config import Settings
 from rackqc.dashboard import ids
 from rackqc.dashboard.auth import Auth, check_bind, install
 from rackqc.dashboard.cache import SessionCache, background_manager
-from rackqc.dashboard.context import CACHE_KEY, STORE_KEY
+from rackqc.dashboard.context import CACHE_KEY, STORE_KEY, keep_warm
 from rackqc.dashboard.export import csv_download
 from rackqc.dashboard.security import install_headers, refuse_malformed_callbacks
 from rackqc.read.database import Store
@@ -97,6 +97,7 @@ def serve(data: str | Path | None = None, host: str = "127.0.0.1", port: int = 8
     check_bind(host, auth)
     settings = Settings.load(data_dir=data, db=db)
     app = create_app(settings, auth)
+    keep_warm(app)
     print(f"rackqc dashboard on http://{host}:{port}/ over {app.server.config[STORE_KEY].describe()}", flush=True)
     # waitress, not Flask's development server: several engineers at once, and no debugger to reach.
     waitress.serve(app.server, host=host, port=port, threads=8, ident="rackqc")

@@ -12,7 +12,7 @@ from dash import Input, Output, State, callback, dcc, html, no_update
 
 from rackqc.dashboard import figures, ids
 from rackqc.dashboard.components import gear_set_links, graph_card, message, page_header
-from rackqc.dashboard.context import per_store_state, session_cache, store
+from rackqc.dashboard.context import per_store_state, session_cache, store, warmed
 from rackqc.domain.channels import CHANNELS, PREDICTED, shown
 from rackqc.read import queries
 from rackqc.read.gearset import load_selection
@@ -60,6 +60,13 @@ def stored_ladder(errors: pd.DataFrame) -> pd.DataFrame:
     rows = [(steps[r["version"]], r["version"], r["gear_set_serial"], short, r[column])
             for r in errors.to_dict("records") for short, column in ERROR_COLUMNS.items() if pd.notna(r[column])]
     return pd.DataFrame(rows, columns=["step", "model", "gear_set", "channel", "error"])
+
+
+@warmed
+def warm_up(over, state) -> None:
+    """What the page opens on (context.keep_warm): every prediction aggregated per model version."""
+    if not over.missing_tables(("model_versions", "predictions")):
+        state("model_version_errors", queries.model_version_errors)
 
 
 def _versions():

@@ -11,7 +11,7 @@ from dash import Input, Output, State, callback, dcc, html, no_update
 
 from rackqc.dashboard import figures, ids
 from rackqc.dashboard.components import after_drawn, flag_summary, graph_card, message, page_header
-from rackqc.dashboard.context import per_store_state, session_cache, store
+from rackqc.dashboard.context import per_store_state, session_cache, store, warmed
 from rackqc.domain.channels import CHANNELS, rounded
 from rackqc.read import diagnosis, queries  # the diagnosis library (3.5 s) at the server's start, not in a request
 from rackqc.read.gearset import stored_flag, verdict
@@ -163,10 +163,22 @@ def night(_drawn, day, session):
 after_drawn(ids.OV_DRAWN, ids.OV_TREND, State(ids.OV_DAY, "value"))
 
 
+def trend_limits(over) -> dict[str, tuple[float, float]]:
+    """Product id -> (yoke clearance limit µm, roll p-p limit deg), the lines the trend draws."""
+    return {pid: (p.limits.yoke_clearance_max_um, p.limits.roll_pp_max_deg) for pid, p in over.products().items()}
+
+
+@warmed
+def warm_up(over, state) -> None:
+    """What the page opens on (context.keep_warm): the totals and the trend by night."""
+    state("counts", queries.counts)
+    limits = trend_limits(over)
+    state(("trend", "day"), lambda c: queries.trend(c, "day", limits))
+
+
 @callback(Output(ids.graph(ids.OV_TREND), "figure"), Input(ids.OV_TREND_BY, "value"))
 def trend(by):
-    products = store().products()
-    limits = {pid: (p.limits.yoke_clearance_max_um, p.limits.roll_pp_max_deg) for pid, p in products.items()}
+    limits = trend_limits(store())
     # 60 nights of gear sets each with its latest runs (1.3 s at 100,000 gear sets on a loaded
     # machine): the same for every visitor until a stage writes.
     frame = per_store_state(("trend", by or "day"), lambda c: queries.trend(c, by or "day", limits))

@@ -13,7 +13,7 @@ from dash import Input, Output, State, callback, dcc, html
 
 from rackqc.dashboard import figures, ids
 from rackqc.dashboard.components import graph_card, message, page_header
-from rackqc.dashboard.context import per_store_state, session_cache, store
+from rackqc.dashboard.context import per_store_state, session_cache, store, warmed
 from rackqc.domain.channels import CMM_CHARACTERISTICS, Quantity, rounded, symbol
 from rackqc.read import queries
 
@@ -62,6 +62,19 @@ def layout(**_query):
                    defaultColDef={"resizable": True, "sortable": True, "flex": 1}, style={"height": None},
                    dashGridOptions={"domLayout": "autoHeight"}),
     ])
+
+
+@warmed
+def warm_up(over, state) -> None:
+    """What the page opens on (context.keep_warm): the batch and station lists, and the capability
+    of every test day the date range starts with."""
+    state(("distinct", "batch"), lambda conn: queries.distinct_values(conn, "batch"))
+    state(("distinct", "station"), lambda conn: queries.distinct_values(conn, "station"))
+    with over.connect() as conn:
+        days = queries.test_days(conn)
+    if days:
+        filters = _filters(days[-1].isoformat(), days[0].isoformat(), None, None)
+        state(("capability", filters), lambda conn: queries.capability(conn, filters))
 
 
 def _filters(start, end, batch, station) -> queries.Filters:
