@@ -149,6 +149,10 @@ def _hash(*parts) -> str:
     return hashlib.sha256(payload.encode()).hexdigest()
 
 
+#: A bench run's column -> the plan's column suffix, per test (``rack_drive_at`` ...).
+_RUN_FIELDS = {"id": "run_id", "series_path": "path", "started_at": "at", "station": "station", "sha256": "sha256"}
+
+
 def plan_gear_sets(gear_sets: pd.DataFrame, runs: pd.DataFrame, reports: pd.DataFrame) -> pd.DataFrame:
     """Per rack with a report or a gear set (``serial``, NaN for a rack not assembled yet): its gear
     set's latest run of each test, station and bench day, its CMM report, its input hash."""
@@ -158,12 +162,12 @@ def plan_gear_sets(gear_sets: pd.DataFrame, runs: pd.DataFrame, reports: pd.Data
     plan["product_id"] = plan["product_id"].fillna(plan["product_id_of_report"])
     latest = runs.sort_values(["started_at", "id"]).groupby(["gear_set_serial", "test"]).tail(1)
     for test in ("rack_drive", "pinion_drive"):
-        mine = latest[latest["test"] == test].set_index("gear_set_serial")
-        plan[f"{test}_run_id"] = plan["serial"].map(mine["id"]).astype("Int64")
-        plan[f"{test}_path"] = plan["serial"].map(mine["series_path"])
-        plan[f"{test}_at"] = plan["serial"].map(mine["started_at"])
-        plan[f"{test}_station"] = plan["serial"].map(mine["station"])
-        plan[f"{test}_sha256"] = plan["serial"].map(mine["sha256"])
+        # A left merge, not Series.map: mapping through a test no run has (every gear set tested by
+        # pinion drive alone) cast an empty datetime column to float and raised TypeError.
+        mine = latest.loc[latest["test"] == test, ["gear_set_serial", *_RUN_FIELDS]]
+        mine.columns = ["serial", *(f"{test}_{name}" for name in _RUN_FIELDS.values())]
+        plan = plan.merge(mine, on="serial", how="left")
+        plan[f"{test}_run_id"] = plan[f"{test}_run_id"].astype("Int64")
     # The rack-drive run names the day and station, as the dashboard's population does.
     has_rack = plan["rack_drive_run_id"].notna()
     plan["tested_at"] = pd.to_datetime(plan["rack_drive_at"].where(has_rack, plan["pinion_drive_at"]))
