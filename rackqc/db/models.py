@@ -153,6 +153,8 @@ class GearSet(Base):
     rack_serial: Mapped[str] = mapped_column(String(64), unique=True)
     pinion_serial: Mapped[str] = mapped_column(String(64), unique=True)
     product_id: Mapped[str] = mapped_column(String(64), index=True)
+    # The pinion's lot, from the first bench file that names one (migration 0006); NULL: none did.
+    pinion_lot: Mapped[str | None] = mapped_column(String(64))
 
 
 class BenchRun(ChannelSummary, Base):

@@ -62,6 +62,7 @@ class BenchMeta:
     operator: str
     start_time: datetime          # naive, plant local time
     sample_rate_hz: float | None = None
+    pinion_lot: str | None = None  # the pinion's lot (batch) if the bench records it, else None
 
 
 @dataclass

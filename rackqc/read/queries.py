@@ -700,6 +700,12 @@ DIAGNOSIS_COLUMNS = ("gear_set_serial", "model_version", "bench_run_id", "cmm_re
                      "batch", "pinion_lot", "status", "error", "n_missing", "n_unexplained", "report")
 
 
+def _pinion_lot():
+    """A diagnosis's pinion lot: its own, else its gear set's (the diagnosis stage leaves its own NULL),
+    as the views of migration 0006 read it; the query joins ``gear_sets``."""
+    return func.coalesce(m.Diagnosis.pinion_lot, m.GearSet.pinion_lot)
+
+
 def has_diagnoses(conn: Connection) -> bool:
     """Whether the store has the diagnosis stage's tables (a store last migrated before 0004 has not)."""
     return inspect(conn).has_table(m.Diagnosis.__tablename__)
@@ -715,9 +721,9 @@ def stored_diagnoses(conn: Connection, serials: Sequence[str], model_version: st
     if not has_diagnoses(conn) or not serials:
         return pd.DataFrame(columns=[*DIAGNOSIS_COLUMNS, "missing", "unexplained"])
     stmt = (select(d.gear_set_serial, mv.name.label("model_version"), d.bench_run_id, d.cmm_report_id, d.station,
-                   d.tested_on, d.batch, d.pinion_lot, d.status, d.error, d.n_missing, d.n_unexplained, d.report,
+                   d.tested_on, d.batch, _pinion_lot().label("pinion_lot"), d.status, d.error, d.n_missing, d.n_unexplained, d.report,
                    d.unexplained)
-            .join(mv, mv.id == d.model_version_id).where(d.gear_set_serial.in_(list(serials)))
+            .join(mv, mv.id == d.model_version_id).join(m.GearSet, m.GearSet.serial == d.gear_set_serial).where(d.gear_set_serial.in_(list(serials)))
             .order_by(d.gear_set_serial, mv.name))
     if model_version:
         stmt = stmt.where(mv.name == model_version)
@@ -742,9 +748,9 @@ def effect_prevalence(conn: Connection, by: str | None, filters: Filters = Filte
     columns = [name, "effect", "n_diagnosed", "n_missing", "prevalence"]
     if not has_diagnoses(conn):
         return pd.DataFrame(columns=columns)
-    d, e, mv, f = m.Diagnosis, m.DiagnosisEffect, m.ModelVersion, filters
-    group = (func.coalesce(getattr(d, by), "(none)") if by in ("batch", "pinion_lot") else getattr(d, by)) \
-        if by else literal("all")
+    d, e, mv, gs, f = m.Diagnosis, m.DiagnosisEffect, m.ModelVersion, m.GearSet, filters
+    column = _pinion_lot() if by == "pinion_lot" else getattr(d, by) if by else None
+    group = (func.coalesce(column, "(none)") if by in ("batch", "pinion_lot") else column) if by else literal("all")
     where = [d.status == "ok", d.model_version_id == select(mv.id).where(mv.name == model_version).scalar_subquery()]
     where += [d.tested_on >= f.day_from] if f.day_from else []
     where += [d.tested_on <= f.day_to] if f.day_to else []
@@ -753,10 +759,12 @@ def effect_prevalence(conn: Connection, by: str | None, filters: Filters = Filte
     where += [d.gear_set_serial.icontains(f.serial_contains, autoescape=True)] if f.serial_contains else []
     grouped = [group] if by else []
     diagnosed = pd.DataFrame(conn.execute(select(group.label(name), func.count().label("n_diagnosed"))
-                                          .select_from(d).where(*where).group_by(*grouped)).all(),
+                                          .select_from(d).join(gs, gs.serial == d.gear_set_serial)
+                                          .where(*where).group_by(*grouped)).all(),
                              columns=[name, "n_diagnosed"])
     found = pd.DataFrame(conn.execute(select(group.label(name), e.effect, func.count().label("n_missing"))
-                                      .select_from(d).join(e, e.diagnosis_id == d.id).where(*where)
+                                      .select_from(d).join(gs, gs.serial == d.gear_set_serial)
+                                      .join(e, e.diagnosis_id == d.id).where(*where)
                                       .group_by(*grouped, e.effect)).all(), columns=[name, "effect", "n_missing"])
     if not by:
         diagnosed[name], found[name] = "all", "all"

@@ -101,6 +101,8 @@ from rackqc.sample_data.writers._text import set_mtime
 
 TESTS = ("rack_drive", "pinion_drive")
 BATCH_SIZE = (60, 160)
+#: Pinions per pinion lot, assembled in lot order: a few lots a day at 120 gear sets a day.
+PINION_LOT_SIZE = (30, 80)
 REMEASURE_SHARE = 0.03
 AUDIT_SHARE = 0.3                 # of the re-measurements: after the bench, not because of a bad report
 RETEST_SHARE = 0.04
@@ -110,7 +112,7 @@ PINION_DRIVE_AFTER = timedelta(minutes=2)
 CHUNK_SETS = 64                   # gear sets predicted per population call
 
 # Stream numbers of the seeded Generators (one idea each, so adding one never shifts another).
-_BATCHES, _FILES, _RACK, _PLAN, _CMM, _BENCH, _EFFECT, _RUN_EFFECT, _MODEL_ERROR, _COLOURED = range(10)
+_BATCHES, _FILES, _RACK, _PLAN, _CMM, _BENCH, _EFFECT, _RUN_EFFECT, _MODEL_ERROR, _COLOURED, _PINION_LOTS = range(11)
 
 
 @dataclass
@@ -149,13 +151,15 @@ class _GearSet:
     runs: list[_Run]
     effects: dict = field(default_factory=dict)     # hidden effects' parameters, assembly frame
     model_errors: dict = field(default_factory=dict)  # the bench model's errors (hidden.MODEL_ERRORS)
+    pinion_lot: str | None = None                     # written on each of its bench logs
 
 
 def generate_plant(out_dir: str | Path, n_sets: int, seed: int, hidden: Sequence[str] = (),
                    start: datetime = datetime(2026, 11, 30, 6, 0), sets_per_day: int = 120,
                    product: Product | None = None, overwrite: bool = False,
                    mesh_phase: float | None = None, model_errors: Sequence[str] = (),
-                   coloured_noise: Mapping[str, tuple[float, float]] | None = None) -> dict:
+                   coloured_noise: Mapping[str, tuple[float, float]] | None = None,
+                   pinion_lot_size: tuple[int, int] = PINION_LOT_SIZE) -> dict:
     """Write a plant's inbox and its truth; return the truth (the content of truth.json).
 
     Parameters
@@ -178,6 +182,8 @@ def generate_plant(out_dir: str | Path, n_sets: int, seed: int, hidden: Sequence
         effects no catalogue has (:data:`rackqc.sample_data.hidden.OUTSIDE_EFFECTS`)
     coloured_noise : channel -> (φ, σ): AR(1) sensor noise (σ its standard deviation, channel unit)
         added to every rack drive's white noise (truth: ``runs[].coloured_noise``)
+    pinion_lot_size : (fewest, most) pinions per lot, each lot's size drawn uniformly; the gear sets
+        take their pinions lot after lot, and every bench log names its pinion's lot (``pinion_lot``)
     """
     product = product or DEFAULT_PRODUCT
     effects = _hidden_effects(hidden, product)
@@ -186,6 +192,8 @@ def generate_plant(out_dir: str | Path, n_sets: int, seed: int, hidden: Sequence
 
     batches, batch_of_set = _batches(n_sets, seed)
     sets = [_plan_set(i, seed, product, batches[batch_of_set[i]], start, sets_per_day) for i in range(n_sets)]
+    for gs, lot in zip(sets, _pinion_lots(n_sets, seed, pinion_lot_size, start.year % 100)):
+        gs.pinion_lot = lot
     _measure(sets, product, seed)
     _write_cmm(sets, product, seed, inbox / "cmm")
     write_product(inbox / "products" / f"{product.id}.toml", product)
@@ -282,6 +290,15 @@ def _batches(n_sets: int, seed: int) -> tuple[list[Batch], list[int]]:
         batches.append(draw_batch(f"B{number + 1:02d}", number, _rng(seed, _BATCHES, number)))
         of_set += [number] * size
     return batches, of_set[:n_sets]
+
+
+def _pinion_lots(n_sets: int, seed: int, size: tuple[int, int], yy: int) -> list[str]:
+    """Each gear set's pinion lot (``PL26-001``, ...): lots of a drawn size, taken one after another."""
+    rng = _rng(seed, _PINION_LOTS)
+    lots: list[str] = []
+    while len(lots) < n_sets:
+        lots += [f"PL{yy:02d}-{len(set(lots)) + 1:03d}"] * int(rng.integers(size[0], size[1] + 1))
+    return lots[:n_sets]
 
 
 def _choose(rng: np.random.Generator, options: Sequence, shares: Iterable[float]):
@@ -464,7 +481,7 @@ def _write_run(gs: _GearSet, run: _Run, n: int, product: Product, kin, baseline:
     spec = run.station.file_for(run.test)
     name = f"{gs.serial}_{run.test}" + ("" if run.attempt == 1 else f"_{run.attempt}") + f".{spec.format}"
     meta = BenchMeta(gs.serial, gs.rack.serial, gs.pinion_serial, product.id, run.test, run.station.name,
-                     run.operator, run.start_time)
+                     run.operator, run.start_time, pinion_lot=gs.pinion_lot)
     writer = write_bench_tdms if spec.format == "tdms" else write_bench_csv
     path = writer(folder / name, meta, data, RATE_HZ, units=spec.units)
     set_mtime(path, run.start_time + timedelta(seconds=len(kin.time_s) / RATE_HZ))
@@ -540,7 +557,7 @@ def _truth(sets: list[_GearSet], product: Product, seed: int, hidden: list[str],
             for r in gs.reports]}
         runs = runs_truth[gs.serial]
         gear_sets[gs.serial] = {
-            "rack_serial": gs.rack.serial, "pinion_serial": gs.pinion_serial,
+            "rack_serial": gs.rack.serial, "pinion_serial": gs.pinion_serial, "pinion_lot": gs.pinion_lot,
             "files": sorted({r.file for r in gs.reports} | {run["file"] for run in runs}),
             "effects": {name: dict(p) for name, p in gs.effects.items()},
             "model_errors": dict(gs.model_errors),

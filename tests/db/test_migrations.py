@@ -139,3 +139,37 @@ def test_diagnosis_views_come_and_go_with_their_migration(engine):
     assert not {"diagnoses", "diagnosis_effects"} & set(fresh.get_table_names())
     upgrade(engine)
     assert schema_differences(engine) == []
+
+
+def test_0006_adds_the_pinion_lot_to_stored_gear_sets_and_back(engine):
+    """Up from 0005 with gear sets stored: their lot is NULL and the lot view reads it through the
+    gear set; back to 0005 the column goes, the gear sets stay and 0004's views come back."""
+    from importlib import import_module
+
+    from sqlalchemy import text
+
+    diagnoses = import_module("rackqc.db.migrations.versions.0004_diagnoses")
+    with engine.connect() as conn, migration_transaction(conn):
+        command.downgrade(alembic_config(conn), "0005")
+    assert "pinion_lot" not in {c["name"] for c in inspect(engine).get_columns("gear_sets")}
+    with engine.begin() as conn:
+        conn.execute(text("INSERT INTO gear_sets (serial, rack_serial, pinion_serial, product_id) "
+                          "VALUES ('GS-1', 'RK-1', 'PN-1', 'P')"))
+
+    upgrade(engine)
+    assert schema_differences(engine) == []
+    with engine.begin() as conn:
+        assert conn.execute(text("SELECT serial, pinion_lot FROM gear_sets")).all() == [("GS-1", None)]
+        conn.execute(text("UPDATE gear_sets SET pinion_lot = 'PL-7'"))
+        definition = {v: conn.exec_driver_sql(f"SELECT * FROM {v}").all() for v in diagnoses.VIEW_ORDER}
+    assert all(rows == [] for rows in definition.values())      # every view still compiles and runs
+    assert set(inspect(engine).get_view_names()) >= set(diagnoses.VIEW_ORDER)
+
+    with engine.connect() as conn, migration_transaction(conn):
+        command.downgrade(alembic_config(conn), "0005")
+    assert "pinion_lot" not in {c["name"] for c in inspect(engine).get_columns("gear_sets")}
+    assert set(inspect(engine).get_view_names()) >= set(diagnoses.VIEW_ORDER)
+    with engine.connect() as conn:
+        assert conn.execute(text("SELECT serial FROM gear_sets")).all() == [("GS-1",)]
+        assert conn.exec_driver_sql("SELECT * FROM effect_prevalence_by_pinion_lot").all() == []
+    upgrade(engine)

@@ -146,6 +146,9 @@ def _prevalence(store, column: str) -> pd.DataFrame:
     versions = store.table("model_versions").rename(columns={"id": "model_version_id", "name": "model_version"})
     d = d[d["status"] == "ok"].merge(versions[["model_version_id", "model_version"]])
     d = d[d["model_version"] == "analytical"]
+    if column == "pinion_lot":     # the diagnosis stage leaves its own NULL: the gear set's, from its bench logs
+        lots = store.table("gear_sets").set_index("serial")["pinion_lot"]
+        d[column] = d[column].where(d[column].notna(), d["gear_set_serial"].map(lots))
     d[column] = [("(none)" if v is None or (isinstance(v, float) and math.isnan(v)) else str(v)) for v in d[column]]
     e = store.table("diagnosis_effects").merge(d[["id", column]].rename(columns={"id": "diagnosis_id"}))
     diagnosed = d.groupby(column).size().rename("n_diagnosed").reset_index()
@@ -164,6 +167,15 @@ def test_the_document_has_the_prevalence_queries():
 def test_documented_prevalence_query_matches_pandas(diagnosis_store, number):
     got = diagnosis_store.frame(documented_queries()[number])
     assert_same_rows(got, _prevalence(diagnosis_store, GROUP_OF[number]))
+
+
+def test_the_pinion_lot_query_has_a_group_per_lot_of_the_bench_logs(diagnosis_store):
+    got = diagnosis_store.frame(documented_queries()[14])
+    lots = {info["pinion_lot"] for info in diagnosis_store.truth["gear_sets"].values()}
+    assert len(lots) >= 2 and set(got["pinion_lot"]) == lots       # no "(none)": every bench log names its lot
+    sizes = got.groupby("pinion_lot")["n_diagnosed"].first().to_dict()
+    truth = pd.Series({s: i["pinion_lot"] for s, i in diagnosis_store.truth["gear_sets"].items()})
+    assert sizes == truth.value_counts().to_dict()
 
 
 @pytest.mark.parametrize("by", [*GROUP_OF.values(), None])

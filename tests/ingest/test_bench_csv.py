@@ -156,6 +156,18 @@ def test_bom_crlf_and_trailing_blank_lines_tolerated(tmp_path):
     assert run.data.equals(expected)
 
 
+def test_pinion_lot_is_read_when_the_header_has_it_and_none_when_not(tmp_path):
+    assert read_bench_csv(RACK_DEG).meta.pinion_lot is None            # the examples carry none
+    lines = lines_of(RACK_DEG)
+    lines.insert(3, "# pinion_lot: PL26-007 ")
+    run = read_bench_csv(write(tmp_path, lines))
+    assert run.meta.pinion_lot == "PL26-007" and run.extra == {}
+    lines[3] = "# pinion_lot:"                                          # empty: not recorded, no error
+    assert read_bench_csv(write(tmp_path, lines)).meta.pinion_lot is None
+    lines[3] = "# pinion_lot: " + "L" * 65
+    assert "line 4: pinion_lot 'LLL" in read_error(write(tmp_path, lines))
+
+
 def test_extra_header_keys_kept(tmp_path):
     lines = lines_of(RACK_DEG)
     lines.insert(3, "# fixture: F-12")

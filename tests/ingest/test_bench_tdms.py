@@ -190,6 +190,14 @@ def test_bad_root_properties(tmp_path):
     assert "root property 'start_time'" in read_error(write(tmp_path, root, channels))
 
 
+def test_pinion_lot_root_property_is_read_and_optional(tmp_path):
+    root, channels = example()
+    assert read_bench_tdms(write(tmp_path, root, channels)).meta.pinion_lot is None
+    root["pinion_lot"] = "PL26-007"
+    run = read_bench_tdms(write(tmp_path, root, channels))
+    assert run.meta.pinion_lot == "PL26-007" and run.extra == {}
+
+
 def test_extra_root_property_kept(tmp_path):
     root, channels = example()
     root["fixture"] = "F-12"

@@ -171,3 +171,38 @@ def test_gear_set_paired_differently_is_a_bad_file(inbox, data_dir, db_url, head
     after = counts_of(db_url)
     assert after.pop("ingest_log") == before.pop("ingest_log") + 1
     assert after == before
+
+
+def _with_lot(text: str, lot: str | None, start: str) -> str:
+    """A bench CSV's text with its pinion lot (None: no such line) and another start time."""
+    head = "# pinion_serial:"
+    line = next(line for line in text.splitlines() if line.startswith(head))
+    return text.replace(line, line + ("" if lot is None else f"\n# pinion_lot: {lot}")).replace("09:09:00", start)
+
+
+def _lots(db_url: str) -> dict:
+    engine = create_engine(db_url)
+    with engine.connect() as conn:
+        lots = dict(conn.execute(select(models.GearSet.serial, models.GearSet.pinion_lot)).all())
+    engine.dispose()
+    return lots
+
+
+def test_the_pinion_lot_is_stored_with_the_gear_set_and_never_contradicted(inbox, data_dir, db_url):
+    run_ingest(inbox, data_dir, db_url)
+    assert set(_lots(db_url).values()) == {None}                     # the examples name no lot: NULL
+    text = (EXAMPLES[0].parents[1] / "bench" / "GS26-00002_pinion_drive.csv").read_text()
+    (inbox / "retest_1.csv").write_text(_with_lot(text, "PL26-004", "12:09:00"))
+    assert run_ingest(inbox, data_dir, db_url).exit_code == 0
+    assert _lots(db_url)["GS26-00002"] == "PL26-004"                 # the first file naming a lot sets it
+    (inbox / "retest_2.csv").write_text(_with_lot(text, None, "13:09:00"))
+    assert run_ingest(inbox, data_dir, db_url).exit_code == 0
+    assert _lots(db_url)["GS26-00002"] == "PL26-004"                 # a file naming none leaves it
+    before = counts_of(db_url)
+    (inbox / "retest_3.csv").write_text(_with_lot(text, "PL26-005", "14:09:00"))
+    summary = run_ingest(inbox, data_dir, db_url)
+    assert summary.exit_code == EXIT_QUARANTINED
+    assert "'pinion_lot'" in summary.errors[0][1] and "is of lot PL26-004, this file says PL26-005" in summary.errors[0][1]
+    after = counts_of(db_url)
+    assert after.pop("ingest_log") == before.pop("ingest_log") + 1 and after == before
+    assert _lots(db_url)["GS26-00002"] == "PL26-004"

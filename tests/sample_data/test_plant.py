@@ -220,17 +220,35 @@ def test_files_use_every_variant_of_the_contract(plant):
 
     bench = inbox / "bench"
     assert {p.name.split("_", 1)[1] for p in bench.glob("*.tdms")} >= {"rack_drive.tdms", "pinion_drive.tdms"}
-    columns = {p.read_text(encoding="utf-8").splitlines()[9] for p in bench.glob("*.csv")}
+    columns = {next(line for line in p.read_text(encoding="utf-8").splitlines() if not line.startswith("#"))
+               for p in bench.glob("*.csv")}
     units = {c.split(" [")[1].rstrip("]") for line in columns for c in line.split(",")}
     assert units >= {"deg", "arcmin", "mrad", "um", "µm", "mm", "N", "kN", "N*m", "Nm"}
+
+
+def test_every_bench_log_names_its_pinions_lot_and_the_lots_follow_each_other(plant, truth):
+    from rackqc.pipeline.ingest.readers import registry
+
+    lots = [truth["gear_sets"][s]["pinion_lot"] for s in sorted(truth["gear_sets"])]
+    assert len(set(lots)) >= 2 and all(lots)
+    runs = [r for s in sorted(truth["gear_sets"])[:6] for r in truth["gear_sets"][s]["runs"]]
+    for run in runs:                                            # both formats carry it as written
+        path = plant / "inbox" / run["file"]
+        read = registry().by_kind("bench_tdms" if path.suffix == ".tdms" else "bench_csv").read(path, keymap=None)
+        assert read.meta.pinion_lot == truth["gear_sets"][read.meta.gear_set_serial]["pinion_lot"]
+    # Pinions are taken lot after lot: a lot, once left, never comes back.
+    changes = [lot for k, lot in enumerate(lots) if k == 0 or lot != lots[k - 1]]
+    assert len(changes) == len(set(changes))
 
 
 def test_pinion_angle_wraps_on_rack_drive_and_counts_on_in_pinion_drive(plant, truth):
     for gs, run in [(gs, r) for gs, g in list(truth["gear_sets"].items())[:10] for r in g["runs"]]:
         path = plant / "inbox" / run["file"]
         if path.suffix == ".csv":
-            raw = np.loadtxt(path, delimiter=",", comments="#", skiprows=10)
-            names = path.read_text(encoding="utf-8").splitlines()[9].split(",")
+            lines = path.read_text(encoding="utf-8").splitlines()
+            row = next(k for k, line in enumerate(lines) if not line.startswith("#"))     # the column row
+            raw = np.loadtxt(path, delimiter=",", comments="#", skiprows=row + 1)
+            names = lines[row].split(",")
             theta = raw[:, names.index("pinion_angle [deg]")]
         else:
             from nptdms import TdmsFile

@@ -42,6 +42,9 @@ STROKE_COUNTS = {"rack_drive": (2,), "pinion_drive": (1, 2)}
 #: Fewest samples a run can have and still show a direction.
 MIN_SAMPLES = 2
 
+#: Header keys a bench file may carry; absent or empty is None, never an error.
+OPTIONAL_KEYS = ("pinion_lot",)
+
 #: Header keys that name things in the store: a serial or product id is a column of 64
 #: characters and a gear set's serial names its series folder (rackqc.db.series).
 SERIAL_KEYS = ("gear_set_serial", "rack_serial", "pinion_serial", "product")
@@ -103,9 +106,20 @@ def parse_meta(header: Mapping[str, object], path: str | Path,
         rate = _positive(text["sample_rate_hz"], path, where("sample_rate_hz"),
                          "sample_rate_hz")
     fields = {key: text[key] for key in REQUIRED_KEYS}
-    meta = BenchMeta(**fields | {"start_time": start_time}, sample_rate_hz=rate)
-    extra = {k: v for k, v in text.items() if k not in fields and k != "sample_rate_hz"}
+    optional = {key: _optional(text.get(key), key, path, where) for key in OPTIONAL_KEYS}
+    meta = BenchMeta(**fields | {"start_time": start_time}, sample_rate_hz=rate, **optional)
+    extra = {k: v for k, v in text.items() if k not in fields and k not in optional and k != "sample_rate_hz"}
     return meta, extra
+
+
+def _optional(value: str | None, key: str, path, where: Callable[[str], str]) -> str | None:
+    """An optional header value: None when absent or empty; it is a column of the store, so at most SERIAL_MAX."""
+    if not value:
+        return None
+    if len(value) > SERIAL_MAX:
+        raise ReadError(path, where(key), f"{key} '{value[:40]}...' has {len(value)} characters",
+                        f"at most {SERIAL_MAX} characters, or no '{key}' at all")
+    return value
 
 
 def require_channels(test: str, present: Iterable[str], path: str | Path,

@@ -41,6 +41,7 @@ _RACK_PRODUCT = select(_RACKS.c.product_id).where(_RACKS.c.serial == bindparam("
 _GEAR_SETS_RELATED = select(_GEAR_SETS).where(
     (_GEAR_SETS.c.serial == bindparam("serial")) | (_GEAR_SETS.c.rack_serial == bindparam("rack_serial"))
     | (_GEAR_SETS.c.pinion_serial == bindparam("pinion_serial")))
+_LOT_UPDATE = update(_GEAR_SETS).where(_GEAR_SETS.c.serial == bindparam("gear_set"))
 _REPORT_INSERT = insert(models.CmmReport.__table__).returning(models.CmmReport.__table__.c.id)
 _VALUE_INSERT = insert(models.CmmValue.__table__)
 _BENCH_INSERT = insert(models.BenchRun.__table__)
@@ -155,12 +156,26 @@ def pair_gear_set(conn: Connection, run: BenchRun) -> None:
                 raise ReadError(run.source, f"header '{column}'",
                                 f"gear set {same.serial} was paired with {getattr(same, column)}, this file says {value}",
                                 f"the same {column} as the gear set's earlier files")
+        _record_lot(conn, run, same.pinion_lot)
         return
     for row in related:
         column = "rack_serial" if row.rack_serial == meta.rack_serial else "pinion_serial"
         raise ReadError(run.source, f"header '{column}'", f"{given[column]} is already in gear set {row.serial}",
                         f"a {column.split('_')[0]} not yet built into another gear set")
-    conn.execute(insert(_GEAR_SETS), {"serial": meta.gear_set_serial, **given})
+    conn.execute(insert(_GEAR_SETS), {"serial": meta.gear_set_serial, **given, "pinion_lot": meta.pinion_lot})
+
+
+def _record_lot(conn: Connection, run: BenchRun, stored: str | None) -> None:
+    """A paired gear set's pinion lot: the first file that names one sets it, a file naming
+    another refuses (one pinion has one lot), a file naming none leaves it."""
+    lot = run.meta.pinion_lot
+    if lot is None or lot == stored:
+        return
+    if stored is not None:
+        raise ReadError(run.source, "header 'pinion_lot'",
+                        f"pinion {run.meta.pinion_serial} of gear set {run.meta.gear_set_serial} is of lot {stored}, "
+                        f"this file says {lot}", "the same pinion_lot as the gear set's earlier files, or none")
+    conn.execute(_LOT_UPDATE, {"gear_set": run.meta.gear_set_serial, "pinion_lot": lot})
 
 
 #: A bench run's rack travel as a share of its product's toothed rack length: the examples travel

@@ -29,6 +29,8 @@ def header(meta: BenchMeta) -> dict[str, str]:
     """The header of a bench file as text, ``start_time`` in ISO 8601."""
     values = {key: getattr(meta, key) for key in HEADER_KEYS}
     values["start_time"] = meta.start_time.isoformat()
+    if meta.pinion_lot is not None:                 # optional: benches that do not record it leave it out
+        values["pinion_lot"] = meta.pinion_lot
     return {key: str(value) for key, value in values.items()}
 
 
