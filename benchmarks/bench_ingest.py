@@ -5,9 +5,10 @@
 Generates a plant, ingests its product and CMM files, then times the
 ingestion of its bench logs (read, check, Parquet, SQL, archive) against the
 bare library reads of the same files, measured side by side in this run. The
-limit of the ingest issue is a ratio of 2. Also prints DFQ racks per second,
-and the CPU time of this process beside the wall time: on a shared machine the
-wall time says as much about the neighbours as about the code, and with
+limit (issue 15) is a ratio of 1.5. Also prints DFQ racks per second, and
+the CPU time beside the wall time, of this process (the single database writer)
+and of the reader processes (sampled): on a shared machine the wall time says
+as much about the neighbours as about the code, the CPU times do not. With
 ``--workers 1`` this process does all of the work. ``--profile`` runs the timed
 ingestion under cProfile on the CPU clock and prints where the time went (with
 ``--workers 1``, so that the readers run in this process).
@@ -21,9 +22,11 @@ import os
 import pstats
 import shutil
 import tempfile
+import threading
 import time
 from pathlib import Path
 
+import psutil
 import pyarrow.csv as pacsv
 from nptdms import TdmsFile
 
@@ -31,7 +34,9 @@ from rackqc.pipeline.ingest.dfq import read_dfq
 from rackqc.pipeline.stages import run_ingest
 from rackqc.sample_data.plant import generate_plant
 
-LIMIT = 2.0
+from bench_nightly import sample_tree
+
+LIMIT = 1.5
 
 
 def bare_read_seconds(files: list[Path]) -> tuple[float, float]:
@@ -73,6 +78,17 @@ def main() -> None:
         bare, bare_cpu = min(bare_read_seconds(files) for _ in range(3))
         shutil.copytree(staged, bench)
         load = os.getloadavg()[0]
+        me = psutil.Process()
+        workers_cpu: dict[int, float] = {}
+        done = threading.Event()
+
+        def watch() -> None:          # the reader processes' CPU, sampled: they end before we could ask
+            while not done.wait(0.05):
+                for child in me.children():
+                    sample_tree(child, workers_cpu)
+
+        watcher = threading.Thread(target=watch, daemon=True)
+        watcher.start()
         start, cpu = time.perf_counter(), time.process_time()
         if profile:
             profile.enable()
@@ -80,14 +96,18 @@ def main() -> None:
         if profile:
             profile.disable()
         ingest, ingest_cpu = time.perf_counter() - start, time.process_time() - cpu
+        done.set()
+        watcher.join()
+        readers_cpu = sum(workers_cpu.values())
         assert summary.counts["ingested"] == len(files), summary.counts
 
         ratio = ingest / bare
         n = len(files)
         print(f"bench logs: {n} files, {sum(p.stat().st_size for p in files) / 1e6:.1f} MB; load average {load:.1f}")
         print(f"bare pyarrow/npTDMS read: {bare * 1e3 / n:.2f} ms per file (CPU {bare_cpu * 1e3 / n:.2f} ms)")
-        print(f"rackqc ingest:            {ingest * 1e3 / n:.2f} ms per file (CPU of this process "
-              f"{ingest_cpu * 1e3 / n:.2f} ms, ratio {ingest_cpu / bare_cpu:.2f})")
+        print(f"rackqc ingest:            {ingest * 1e3 / n:.2f} ms per file (CPU of this process, the writer, "
+              f"{ingest_cpu * 1e3 / n:.2f} ms, ratio {ingest_cpu / bare_cpu:.2f}; of the reader processes "
+              f"{readers_cpu * 1e3 / n:.2f} ms, sampled; both {(ingest_cpu + readers_cpu) / bare_cpu:.2f}× the bare CPU)")
         print(f"ratio {ratio:.2f} (limit {LIMIT}) -> {'within' if ratio <= LIMIT else 'OVER'} the limit")
         print(f"DFQ reader: {dfq_rate:.0f} racks per second ({racks} racks in {len(dfq)} files)")
         if profile:

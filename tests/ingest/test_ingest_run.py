@@ -206,3 +206,37 @@ def test_the_pinion_lot_is_stored_with_the_gear_set_and_never_contradicted(inbox
     after = counts_of(db_url)
     assert after.pop("ingest_log") == before.pop("ingest_log") + 1 and after == before
     assert _lots(db_url)["GS26-00002"] == "PL26-004"
+
+
+def test_a_bad_bench_file_in_a_batch_is_quarantined_whole_and_the_others_go_in(tmp_path, db_url):
+    """The bench files of a batch share one transaction: the one that contradicts a gear set the same
+    batch pairs (its pinion is another gear set's) is left out whole, every other file goes in."""
+    from rackqc.pipeline.ingest.run import BATCH
+    from rackqc.sample_data.plant import generate_plant
+
+    truth = generate_plant(tmp_path / "plant", 4, 8)
+    inbox = tmp_path / "plant" / "inbox"
+    bad = next(r["file"] for r in truth["gear_sets"]["GS26-00003"]["runs"] if r["file"].endswith(".csv"))
+    text = (inbox / bad).read_text(encoding="utf-8")
+    (inbox / bad).write_text(text.replace("# pinion_serial: PN26-00003", "# pinion_serial: PN26-00001"),
+                             encoding="utf-8")
+    n_bench = sum(len(g["runs"]) for g in truth["gear_sets"].values())
+    assert n_bench <= BATCH                                       # one batch: the case under test
+
+    summary = run_ingest(inbox, tmp_path / "data", db_url)
+
+    assert summary.exit_code == EXIT_QUARANTINED and len(summary.errors) == 1
+    assert summary.errors[0][0].endswith(Path(bad).name) and "PN26-00001" in summary.errors[0][1]
+    counts = counts_of(db_url)
+    assert counts["bench_runs"] == n_bench - 1 and counts["gear_sets"] == 4
+    assert (tmp_path / "data" / "quarantine").exists() and files_below(inbox) == set()
+    engine = create_engine(db_url)
+    with engine.connect() as conn:
+        pinions = dict(conn.execute(select(models.GearSet.serial, models.GearSet.pinion_serial)).all())
+        logs = conn.execute(select(models.IngestLog.file_name, models.IngestLog.status)).all()
+    engine.dispose()
+    assert pinions == {f"GS26-0000{i}": f"PN26-0000{i}" for i in range(1, 5)}
+    assert sorted(s for name, s in logs if name == Path(bad).name) == ["quarantined"]
+    series = SeriesStore(tmp_path / "data" / "series")           # the refused file's samples are removed
+    stored = {str(p.relative_to(series.root)) for p in series.root.rglob("*.parquet")}
+    assert len(stored) == n_bench - 1

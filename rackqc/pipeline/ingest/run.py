@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Callable
 
 from sqlalchemy import Connection, bindparam, insert, select, text, update
-from sqlalchemy.exc import IntegrityError
+from sqlalchemy.exc import DBAPIError, IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from rackqc.db import models
@@ -150,10 +150,11 @@ def _ingest_locked(inbox, sessions, series, dest, on_file, keymap, on_scan, work
         else:
             todo.append((item, sha))
     prepare = partial(_prepare, series_root=series.root, keymap=keymap)
+    cache = store.NightCache()
     with _executor(workers, len(todo)) as pool:
         results = zip(todo, windowed_map(pool, prepare, todo, WINDOW, chunksize=2))
         while batch := list(islice(results, BATCH)):
-            for item, outcome, error, warnings in _ingest_batch(batch, inbox, sessions, series, dest):
+            for item, outcome, error, warnings in _ingest_batch(batch, inbox, sessions, series, dest, cache):
                 summary.warnings += warnings
                 _report(summary, item, outcome, error, on_file)
     summary.waiting = [str(p) for p in settle_waiting(waiting, inbox, dest)]
@@ -168,29 +169,87 @@ def _database_files(sessions) -> list[Path]:
     return [Path(url.database + suffix) for suffix in ("", "-wal", "-shm")]
 
 
-def _ingest_batch(batch: list, inbox: Path, sessions, series: SeriesStore, dest: Destinations) -> list:
-    """Samples durable, then one transaction per file, then the files filed, in that order.
+def _ingest_batch(batch: list, inbox: Path, sessions, series: SeriesStore, dest: Destinations,
+                  cache: store.NightCache) -> list:
+    """Samples durable, then the files' transactions, then the files filed, in that order.
 
-    A crash before a file's commit leaves it in the inbox and its samples an orphan that the
-    rerun overwrites; a crash after it leaves a committed file in the inbox, which is only moved.
+    Consecutive bench files share one transaction (:func:`_store_benches`); products, CMM
+    reports and whatever that transaction leaves have one each, in inbox order. A crash before
+    a commit leaves its files in the inbox and their samples orphans that the rerun overwrites;
+    a crash after it leaves committed files in the inbox, which are only moved.
     """
     series.sync()
-    decided = []
+    decided, benches = [], []
     for (item, sha), prepared in batch:
         archived = destination(item.path, inbox, dest.archive, sha)
-        outcome, error = _commit(item, sha, prepared, archived, sessions, series)
-        target = archived
-        if outcome == QUARANTINED:
-            target = destination(item.path, inbox, dest.quarantine, sha)
-            if not _quarantine(item, sha, prepared, error, target, sessions, series):
-                outcome, error, target = SKIPPED, None, archived   # another ingester stored it meanwhile
-        decided.append((item, outcome, error, target, prepared))
+        if prepared.error is None and isinstance(prepared.record, BenchRun):
+            benches.append((item, sha, prepared, archived))
+            continue
+        decided += _decide_benches(benches, inbox, sessions, series, dest, cache)
+        benches = []
+        decided.append(_decide(item, sha, prepared, archived, inbox, sessions, series, dest))
+    decided += _decide_benches(benches, inbox, sessions, series, dest, cache)
     for item, outcome, error, target, _ in decided:
         move(item, inbox, dest.quarantine if outcome == QUARANTINED else dest.archive, target)
         if outcome == QUARANTINED:
             target.with_name(target.name + ERROR_SUFFIX).write_text(error + "\n", encoding="utf-8")
     return [(item, outcome, error, prepared.warnings if outcome == INGESTED else [])
             for item, outcome, error, _, prepared in decided]
+
+
+def _decide(item: InboxItem, sha: str, prepared: _Prepared, archived: Path, inbox: Path, sessions,
+            series: SeriesStore, dest: Destinations, committed: tuple[str, str | None] | None = None) -> tuple:
+    """(item, outcome, error, where the file goes, prepared): ``committed`` if its transaction ran
+    already, else one of its own; a quarantined file's log row and samples settled."""
+    outcome, error = committed or _commit(item, sha, prepared, archived, sessions, series)
+    target = archived
+    if outcome == QUARANTINED:
+        target = destination(item.path, inbox, dest.quarantine, sha)
+        if not _quarantine(item, sha, prepared, error, target, sessions, series):
+            outcome, error, target = SKIPPED, None, archived   # another ingester stored it meanwhile
+    return item, outcome, error, target, prepared
+
+
+def _decide_benches(benches: list, inbox: Path, sessions, series: SeriesStore, dest: Destinations,
+                    cache: store.NightCache) -> list:
+    """:func:`_decide` for consecutive bench files, stored together where they can be."""
+    committed = _store_benches(benches, sessions, series, cache) if benches else {}
+    return [_decide(item, sha, prepared, archived, inbox, sessions, series, dest, committed.get(sha))
+            for item, sha, prepared, archived in benches]
+
+
+def _store_benches(benches: list, sessions, series: SeriesStore, cache: store.NightCache) -> dict:
+    """Bench files' rows in one transaction (:func:`rackqc.pipeline.ingest.write.store_benches`);
+    returns sha -> (outcome, error) of the files it settled.
+
+    A file refused by the checks is left out whole and quarantined after; the others commit
+    together. A file seen before without going in (quarantined once, its log row has a history),
+    or whose samples another ingester removed, takes the one-file path, as do all of them if the
+    transaction fails in the database (another ingester inserted the same gear set first): one
+    transaction a file, retried, finds out which file that was.
+    """
+    shas = [sha for _, sha, _, _ in benches]
+    try:
+        with sessions.begin() as session:
+            conn = session.connection()
+            _lock(conn, *shas)
+            seen = dict(conn.execute(_LOG_STATUS_BY_SHAS, {"shas": shas}).all())
+            settled = {sha: (SKIPPED, None) for sha in shas if seen.get(sha) == INGESTED}
+            fresh = [(sha, _bench_file(item, sha, prepared, archived)) for item, sha, prepared, archived in benches
+                     if sha not in seen and series.exists(prepared.series_path)]
+            refused = store.store_benches(conn, [f for _, f in fresh], cache)
+            settled |= {sha: (QUARANTINED, refused[k]) if k in refused else (INGESTED, None)
+                        for k, (sha, _) in enumerate(fresh)}
+        return settled
+    except DBAPIError:
+        return {}
+
+
+def _bench_file(item: InboxItem, sha: str, prepared: _Prepared, archived: Path) -> store.BenchFile:
+    log_row = dict(sha256=sha, file_name=item.path.name, size_bytes=item.path.lstat().st_size, kind=item.kind,
+                   status=INGESTED, error=None, stored_as=str(archived), started_at=prepared.started,
+                   finished_at=datetime.now())
+    return store.BenchFile(prepared.record, prepared.bench, prepared.travel_mm, prepared.series_path, log_row)
 
 
 def _prepare(job: tuple[InboxItem, str], series_root: Path, keymap) -> _Prepared:
@@ -328,6 +387,8 @@ _LOG_BY_SHA = select(_LOG.c.id, _LOG.c.status, _LOG.c.error, _LOG.c.finished_at,
     _LOG.c.sha256 == bindparam("sha"))
 _LOG_INSERT = insert(_LOG).returning(_LOG.c.id)
 _LOG_UPDATE = update(_LOG).where(_LOG.c.id == bindparam("log_id"))
+_LOG_STATUS_BY_SHAS = select(_LOG.c.sha256, _LOG.c.status).where(_LOG.c.sha256.in_(bindparam("shas", expanding=True)))
+_PG_LOCKS = text("SELECT pg_advisory_xact_lock(k) FROM (SELECT unnest(CAST(:keys AS bigint[])) AS k ORDER BY k) AS ks")
 
 
 def _log_row(conn: Connection, item: InboxItem, sha: str, started: datetime, status: str, error: str | None,
@@ -348,10 +409,13 @@ def _log_row(conn: Connection, item: InboxItem, sha: str, started: datetime, sta
     return known.id
 
 
-def _lock(conn: Connection, sha: str) -> None:
-    """Serialise the transactions of one content across ingesters (PostgreSQL; SQLite has one writer)."""
+def _lock(conn: Connection, *shas: str) -> None:
+    """Serialise the transactions of one content across ingesters (PostgreSQL; SQLite has one writer).
+
+    Several contents' locks are taken in ascending order, before the transaction writes anything:
+    two batches that share contents then never wait on each other in a circle."""
     if conn.dialect.name == "postgresql":
-        conn.execute(text("SELECT pg_advisory_xact_lock(:key)"), {"key": int(sha[:15], 16)})
+        conn.execute(_PG_LOCKS, {"keys": sorted({int(sha[:15], 16) for sha in shas})})
 
 
 def _already_ingested(sessions, shas: list[str]) -> set[str]:

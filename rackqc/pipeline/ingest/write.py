@@ -3,12 +3,17 @@
 Each function adds rows on an open connection, inside the caller's transaction,
 and raises :class:`ReadError` when the file contradicts the store (an unknown
 product, a gear set paired with another rack); the caller commits or rolls
-back the whole file at once. SQLAlchemy Core statements, not ORM objects: a
-bench file is a handful of rows, and the ORM's unit of work cost more than the
-database itself.
+back the whole file at once. Bench files, most of a night, go in batches
+(:func:`store_benches`): every file checked first against rows read once for the
+batch and a :class:`NightCache`, then the files that pass written with one
+statement a table, the ones refused left out whole. SQLAlchemy Core statements,
+not ORM objects: a bench file is a handful of rows, and the ORM's unit of work
+cost more than the database itself.
 """
 
 from __future__ import annotations
+
+from dataclasses import dataclass
 
 import pandas as pd
 from sqlalchemy import Connection, bindparam, insert, select, update
@@ -143,39 +148,54 @@ def pair_gear_set(conn: Connection, run: BenchRun) -> None:
     meta = run.meta
     _require_products(conn, {meta.product}, run.source, "the bench file")
     measured_as = conn.scalar(_RACK_PRODUCT, {"serial": meta.rack_serial})
+    related = [dict(row._mapping) for row in conn.execute(_GEAR_SETS_RELATED, {
+        "serial": meta.gear_set_serial, "rack_serial": meta.rack_serial, "pinion_serial": meta.pinion_serial})]
+    new, lot = pairing(run, measured_as, related)
+    if new is not None:
+        conn.execute(insert(_GEAR_SETS), new)
+    elif lot is not None:
+        conn.execute(_LOT_UPDATE, lot)
+
+
+def pairing(run: BenchRun, measured_as: str | None, related: list[dict]) -> tuple[dict | None, dict | None]:
+    """What a bench file adds to the gear sets: (the new gear set's row, None), (None, its pinion lot's
+    update) or (None, None); raises ReadError for a contradiction.
+
+    ``measured_as``: the product the file's rack was measured as (None: not measured yet);
+    ``related``: the stored gear sets (rows as dicts) with the file's gear-set, rack or pinion serial.
+    """
+    meta = run.meta
     if measured_as is not None and measured_as != meta.product:
         raise ReadError(run.source, "header 'product'",
                         f"gear set {meta.gear_set_serial} is product {meta.product}, its rack {meta.rack_serial} "
                         f"was measured as product {measured_as}", "the product of the rack's CMM reports")
     given = {"rack_serial": meta.rack_serial, "pinion_serial": meta.pinion_serial, "product_id": meta.product}
-    related = conn.execute(_GEAR_SETS_RELATED, {"serial": meta.gear_set_serial, **given}).all()
-    same = next((row for row in related if row.serial == meta.gear_set_serial), None)
+    same = next((row for row in related if row["serial"] == meta.gear_set_serial), None)
     if same is not None:
         for column, value in given.items():
-            if getattr(same, column) != value:
+            if same[column] != value:
                 raise ReadError(run.source, f"header '{column}'",
-                                f"gear set {same.serial} was paired with {getattr(same, column)}, this file says {value}",
+                                f"gear set {same['serial']} was paired with {same[column]}, this file says {value}",
                                 f"the same {column} as the gear set's earlier files")
-        _record_lot(conn, run, same.pinion_lot)
-        return
+        return None, _lot_update(run, same["pinion_lot"])
     for row in related:
-        column = "rack_serial" if row.rack_serial == meta.rack_serial else "pinion_serial"
-        raise ReadError(run.source, f"header '{column}'", f"{given[column]} is already in gear set {row.serial}",
+        column = "rack_serial" if row["rack_serial"] == meta.rack_serial else "pinion_serial"
+        raise ReadError(run.source, f"header '{column}'", f"{given[column]} is already in gear set {row['serial']}",
                         f"a {column.split('_')[0]} not yet built into another gear set")
-    conn.execute(insert(_GEAR_SETS), {"serial": meta.gear_set_serial, **given, "pinion_lot": meta.pinion_lot})
+    return {"serial": meta.gear_set_serial, **given, "pinion_lot": meta.pinion_lot}, None
 
 
-def _record_lot(conn: Connection, run: BenchRun, stored: str | None) -> None:
+def _lot_update(run: BenchRun, stored: str | None) -> dict | None:
     """A paired gear set's pinion lot: the first file that names one sets it, a file naming
     another refuses (one pinion has one lot), a file naming none leaves it."""
     lot = run.meta.pinion_lot
     if lot is None or lot == stored:
-        return
+        return None
     if stored is not None:
         raise ReadError(run.source, "header 'pinion_lot'",
                         f"pinion {run.meta.pinion_serial} of gear set {run.meta.gear_set_serial} is of lot {stored}, "
                         f"this file says {lot}", "the same pinion_lot as the gear set's earlier files, or none")
-    conn.execute(_LOT_UPDATE, {"gear_set": run.meta.gear_set_serial, "pinion_lot": lot})
+    return {"gear_set": run.meta.gear_set_serial, "pinion_lot": lot}
 
 
 #: A bench run's rack travel as a share of its product's toothed rack length: the examples travel
@@ -190,9 +210,14 @@ def travel_mm(run: BenchRun) -> float:
 
 
 def check_travel(conn: Connection, run: BenchRun, travel: float) -> None:
-    """Refuse a run whose rack travel no rack of its product can make (seed §2: toothed length
+    """Refuse a run whose rack travel no rack of its product can make (:func:`require_travel`)."""
+    require_travel(run, Product.model_validate(conn.scalar(select(_PRODUCTS.c.design)
+                                                            .where(_PRODUCTS.c.id == run.meta.product))), travel)
+
+
+def require_travel(run: BenchRun, product: Product, travel: float) -> None:
+    """Refuse a run whose rack travel (mm) no rack of ``product`` can make (seed §2: toothed length
     = tooth spaces x transverse pitch p_t = pi m_n / cos(beta))."""
-    product = Product.model_validate(conn.scalar(select(_PRODUCTS.c.design).where(_PRODUCTS.c.id == run.meta.product)))
     toothed_mm = product.rack.tooth_spaces * product.transverse_pitch_mm
     lo, hi = (share * toothed_mm for share in TRAVEL_SHARE)
     if not lo <= travel <= hi:
@@ -247,3 +272,106 @@ def _ensure_rack(conn: Connection, serial: str, product_id: str, source: str) ->
 
 def _first(present) -> str | None:
     return next((str(v) for v in present if v is not None), None)
+
+
+# --- a batch of bench files, one statement a table (rackqc.pipeline.ingest.run._store_benches) ----
+
+_LOG = models.IngestLog.__table__
+#: executemany with RETURNING ("insertmanyvalues" on SQLite and PostgreSQL): the ids in the rows' order.
+_LOG_INSERT_MANY = insert(_LOG).returning(_LOG.c.id, sort_by_parameter_order=True)
+_PRODUCT_REVISIONS = select(_PRODUCTS.c.id, _PRODUCTS.c.revision).where(
+    _PRODUCTS.c.id.in_(bindparam("ids", expanding=True)))
+_PRODUCT_DESIGNS = select(_PRODUCTS.c.id, _PRODUCTS.c.revision, _PRODUCTS.c.design).where(
+    _PRODUCTS.c.id.in_(bindparam("ids", expanding=True)))
+_RACK_PRODUCTS = select(_RACKS.c.serial, _RACKS.c.product_id).where(
+    _RACKS.c.serial.in_(bindparam("serials", expanding=True)))
+_GEAR_SETS_OF = select(_GEAR_SETS).where(
+    _GEAR_SETS.c.serial.in_(bindparam("serials", expanding=True))
+    | _GEAR_SETS.c.rack_serial.in_(bindparam("racks", expanding=True))
+    | _GEAR_SETS.c.pinion_serial.in_(bindparam("pinions", expanding=True)))
+
+
+@dataclass
+class BenchFile:
+    """A bench file ready for the store: its run (header only), its row (:func:`bench_values`), its
+    rack travel (mm), where its samples are, and its ingest-log row."""
+
+    run: BenchRun
+    values: dict
+    travel_mm: float
+    series_path: str
+    log_row: dict
+
+
+class NightCache:
+    """What does not change within a night, read from the store once, not once a file.
+
+    A product's design is validated once per revision (a product file in the night revises it: one
+    query a batch reads the revision numbers); a stored rack keeps its product. Everything else
+    (gear sets, the ingest log) is read per batch: another ingester may add to it meanwhile.
+    """
+
+    def __init__(self) -> None:
+        self._products: dict[str, tuple[int, Product]] = {}
+        self._racks: dict[str, str] = {}
+
+    def products(self, conn: Connection, ids: set[str]) -> dict[str, Product]:
+        """The stored, current design of each of ``ids`` that has one."""
+        revisions = dict(conn.execute(_PRODUCT_REVISIONS, {"ids": sorted(ids)}).all())
+        stale = [pid for pid, revision in revisions.items() if self._products.get(pid, (None,))[0] != revision]
+        if stale:
+            for pid, revision, design in conn.execute(_PRODUCT_DESIGNS, {"ids": stale}):
+                self._products[pid] = (revision, Product.model_validate(design))
+        return {pid: self._products[pid][1] for pid in revisions}
+
+    def rack_products(self, conn: Connection, serials: set[str]) -> dict[str, str]:
+        """Rack serial -> the product it was measured as, for the racks of ``serials`` in the store."""
+        unknown = sorted(serials - set(self._racks))
+        if unknown:
+            self._racks.update(conn.execute(_RACK_PRODUCTS, {"serials": unknown}).all())
+        return {serial: self._racks[serial] for serial in serials if serial in self._racks}
+
+
+def store_benches(conn: Connection, files: list[BenchFile], cache: NightCache) -> dict[int, str]:
+    """Check each bench file against the store and the batch's earlier files, then write those that
+    pass with one statement a table, in the caller's transaction; returns file index -> the error of
+    each file refused, of which nothing is written.
+
+    The same checks as the one-file path (:func:`pair_gear_set`, :func:`check_travel`) on rows read
+    once for the batch: a gear set's two runs usually share a batch, the second then pairs with the
+    row the first adds.
+    """
+    metas = [f.run.meta for f in files]
+    products = cache.products(conn, {m.product for m in metas})
+    racks = cache.rack_products(conn, {m.rack_serial for m in metas})
+    stored = {row["serial"]: dict(row) for row in conn.execute(_GEAR_SETS_OF, {
+        "serials": sorted({m.gear_set_serial for m in metas}), "racks": sorted({m.rack_serial for m in metas}),
+        "pinions": sorted({m.pinion_serial for m in metas})}).mappings()}
+    refused, new, lots, accepted = {}, [], [], []
+    for k, (f, meta) in enumerate(zip(files, metas)):
+        try:
+            if meta.product not in products:
+                _require_products(conn, {meta.product}, f.run.source, "the bench file")
+            related = [row for row in stored.values() if row["serial"] == meta.gear_set_serial
+                       or row["rack_serial"] == meta.rack_serial or row["pinion_serial"] == meta.pinion_serial]
+            row, lot = pairing(f.run, racks.get(meta.rack_serial), related)
+            require_travel(f.run, products[meta.product], f.travel_mm)
+        except ReadError as exc:
+            refused[k] = str(exc)
+            continue
+        if row is not None:
+            stored[row["serial"]] = dict(row)
+            new.append(row)
+        if lot is not None:
+            stored[lot["gear_set"]]["pinion_lot"] = lot["pinion_lot"]
+            lots.append(lot)
+        accepted.append(f)
+    if accepted:
+        ids = conn.execute(_LOG_INSERT_MANY, [f.log_row for f in accepted]).scalars().all()
+        if new:
+            conn.execute(insert(_GEAR_SETS), new)
+        if lots:                          # after the inserts: a lot may name a gear set this batch adds
+            conn.execute(_LOT_UPDATE, lots)
+        conn.execute(_BENCH_INSERT, [dict(f.values, series_path=f.series_path, ingest_id=log_id)
+                                     for f, log_id in zip(accepted, ids)])
+    return refused
