@@ -51,13 +51,16 @@ def nightly(inbox: Path = typer.Argument(..., exists=True, file_okay=False),
             settle: Optional[float] = SettleOpt,
             model: Optional[ModelChoice] = typer.Option(None, "--model",
                                                         help="Model to predict with (default: all, both models; "
-                                                             "analytical skips the multibody one).")) -> None:
+                                                             "analytical skips the multibody one)."),
+            diagnose: bool = typer.Option(True, "--diagnose/--no-diagnose",
+                                          help="Diagnose what changed (default), or leave the diagnosis stage "
+                                               "for a later night.")) -> None:
     """The nightly job: ingest the inbox, then compute, quality and diagnosis on what changed."""
     from rackqc.pipeline.stages import run_nightly
 
     with _cluster_errors(), _storage_errors():
         raise typer.Exit(run_nightly(inbox, data, db, progress, dask, on_summary=print_summary,
-                                     model=model.value if model else None, settle_s=settle))
+                                     model=model.value if model else None, settle_s=settle, diagnose=diagnose))
 
 
 @app.command()

@@ -55,8 +55,10 @@ def print_summary(summary) -> None:
         for message in summary.pending:
             say(message, "pending", "yellow")
         done = ", ".join(f"{n} {name}" for name, n in sorted(summary.computed.items())) or "0"
+        cpu = "".join(f", {name} {s:.1f} s" for name, s in sorted(summary.cpu_s.items()))
         say(f"compute: {summary.gear_sets} gear sets, runs predicted {done}, {len(summary.errors)} errors, "
-            f"{summary.unchanged} unchanged, {len(summary.pending)} pending (no CMM report before the run)")
+            f"{summary.unchanged} unchanged, {len(summary.pending)} pending (no CMM report before the run)"
+            + (f"; CPU by model{cpu}" if cpu else ""))
     elif isinstance(summary, QualitySummary):
         for message in summary.pending:
             say(message, "pending", "yellow")

@@ -56,17 +56,19 @@ def run_ingest(inbox: Path, data: Path | None, db: str | None,
 def run_nightly(inbox: Path, data: Path | None, db: str | None,
                 progress: Callable[[], Progress] | None = None, dask: str | None = None,
                 on_summary: Callable[[object], None] = lambda summary: None, model: str | None = None,
-                settle_s: float | None = None) -> int:
+                settle_s: float | None = None, diagnose: bool = True) -> int:
     """Ingest (files unmodified for ``settle_s`` seconds, default the configuration's), compute
     (``model``: default :data:`NIGHTLY_MODEL`, both models; "analytical" skips the multibody one;
-    on the Dask cluster ``dask`` if given), quality, diagnose, each stage's summary handed to
-    ``on_summary`` when it ends; exit 3 if any file was quarantined, else 4 if any prediction failed."""
+    on the Dask cluster ``dask`` if given), quality, diagnose (``diagnose=False`` leaves it for a
+    later night or ``rackqc diagnose``), each stage's summary handed to ``on_summary`` when it ends;
+    exit 3 if any file was quarantined, else 4 if any prediction failed."""
     summary = run_ingest(inbox, data, db, progress, settle_s=settle_s)
     on_summary(summary)
     computed = run_compute(data, db, model or NIGHTLY_MODEL, progress=progress, dask=dask)
     on_summary(computed)
     on_summary(run_quality(data, db, progress=progress))
-    on_summary(run_diagnose_stage(data, db, progress=progress))
+    if diagnose:
+        on_summary(run_diagnose_stage(data, db, progress=progress))
     return summary.exit_code or computed.exit_code
 
 

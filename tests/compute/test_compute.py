@@ -315,6 +315,24 @@ def test_two_workers_give_the_results_of_one(inbox, store):
         pd.testing.assert_frame_equal(two_frames[key], frame)
 
 
+def test_the_summary_counts_each_models_cpu_seconds_and_the_line_says_them(inbox, store, monkeypatch):
+    """benchmarks/bench_nightly.py splits the compute stage by these: each model's jobs timed where they run."""
+    import rackqc.cli.console as console
+
+    store.ingest(inbox)
+    summary = store.compute(workers=2)
+    assert set(summary.cpu_s) == {"analytical"} and summary.cpu_s["analytical"] > 0
+    assert all("cpu_s" not in row for row in store.rows().values())     # a count, never a column
+    again = store.compute(workers=1)                                       # nothing due: none spent, none said
+    assert again.cpu_s == {}
+    lines = []
+    monkeypatch.setattr(console, "say", lambda text, *args, **kwargs: lines.append(text))
+    console.print_summary(summary)
+    console.print_summary(again)
+    assert lines[0].endswith(f"; CPU by model, analytical {summary.cpu_s['analytical']:.1f} s")
+    assert "CPU by model" not in lines[1]
+
+
 def test_nightly_computes_the_model_asked_for_after_ingestion(inbox, store, tmp_path):
     # The default is both models (tests/test_demo.py); analytical alone keeps this test fast.
     assert run_nightly(inbox, store.data, store.db, model="analytical") == 0

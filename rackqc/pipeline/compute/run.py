@@ -26,7 +26,7 @@ from rackqc.db.series import PREDICTIONS_DIR, SeriesStore
 from rackqc.pipeline.compute.inputs import RunInput, input_hash, plan_runs
 from rackqc.pipeline.compute.models import REGISTRY, model_class, model_revision, unavailable
 from rackqc.pipeline.compute.versions import VersionSpec, baseline, ensure_versions
-from rackqc.pipeline.compute.worker import GearSetTask, Job, compute_gear_set, compute_on_worker
+from rackqc.pipeline.compute.worker import CPU_KEY, GearSetTask, Job, compute_gear_set, compute_on_worker
 from rackqc.pipeline.parallel import LOCAL, executor, worker_count
 
 #: Exit status of ``rackqc compute`` when this run wrote error rows (0: every prediction ok).
@@ -49,6 +49,7 @@ class ComputeSummary:
     unavailable: dict[str, str] = field(default_factory=dict)   # model -> why it was not run
     unknown_serials: list[str] = field(default_factory=list)
     gear_sets: int = 0                                      # gear sets computed now
+    cpu_s: Counter = field(default_factory=Counter)         # model version -> CPU seconds of its jobs now
 
     @property
     def exit_code(self) -> int:
@@ -144,6 +145,8 @@ def _write(sessions: sessionmaker[Session], series: SeriesStore, rows: list[dict
     """Insert or replace the gear set's rows in one transaction; files of replaced ok rows go after it."""
     P = models.Prediction
     stale = []
+    for row in rows:
+        summary.cpu_s[names[row["model_version_id"]]] += row.pop(CPU_KEY, 0.0)
     with sessions.begin() as session:
         existing = {(p.model_version_id, p.bench_run_id): p for p in session.scalars(
             select(P).where(P.bench_run_id.in_({row["bench_run_id"] for row in rows})))}

@@ -10,6 +10,7 @@ gear set becomes an error row naming it; none stops the batch.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass, field
 from datetime import datetime
 from functools import lru_cache
@@ -94,7 +95,18 @@ def compute_gear_set(task: GearSetTask, sessions: sessionmaker[Session], series:
         return [_error_row(job, f"{job.run.describe()}, model {job.version}: {exc}") for job in task.jobs]
     with sessions() as session:
         loaded = _Loaded(session, series, product)
-        return [_compute_job(job, loaded) for job in task.jobs]
+        return [_timed(job, loaded) for job in task.jobs]
+
+
+#: A row's key, not a column: the CPU seconds of its job in the worker (read, predict, write its
+#: file), which the writer adds up per model (ComputeSummary.cpu_s) and takes out of the row.
+CPU_KEY = "cpu_s"
+
+
+def _timed(job: Job, loaded: _Loaded) -> dict:
+    start = time.process_time()
+    row = _compute_job(job, loaded)
+    return row | {CPU_KEY: time.process_time() - start}
 
 
 def _product(task: GearSetTask) -> Product:
