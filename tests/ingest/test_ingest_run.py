@@ -240,3 +240,16 @@ def test_a_bad_bench_file_in_a_batch_is_quarantined_whole_and_the_others_go_in(t
     series = SeriesStore(tmp_path / "data" / "series")           # the refused file's samples are removed
     stored = {str(p.relative_to(series.root)) for p in series.root.rglob("*.parquet")}
     assert len(stored) == n_bench - 1
+
+
+def test_the_same_bench_file_twice_in_one_batch_goes_in_once(inbox, data_dir, db_url):
+    """Two names, one content, one batch: the batch's shared transaction fails on the content's unique
+    hash and the files take one transaction each, so the first goes in and the second is skipped."""
+    bench = EXAMPLES[0].parents[1] / "bench"
+    shutil.copy(bench / "GS26-00002_pinion_drive.csv", inbox / "GS26-00002_pinion_drive_copy.csv")
+    summary = run_ingest(inbox, data_dir, db_url)
+    assert summary.exit_code == 0, summary.errors
+    assert summary.counts["skipped"] == 1
+    counts = counts_of(db_url)
+    assert counts["bench_runs"] == 8 and counts["ingest_log"] == 12
+    assert files_below(inbox) == set()

@@ -31,7 +31,7 @@ from pathlib import Path
 from typing import Callable
 
 from sqlalchemy import Connection, bindparam, insert, select, text, update
-from sqlalchemy.exc import DBAPIError, IntegrityError
+from sqlalchemy.exc import IntegrityError
 from sqlalchemy.orm import Session, sessionmaker
 
 from rackqc.db import models
@@ -225,8 +225,9 @@ def _store_benches(benches: list, sessions, series: SeriesStore, cache: store.Ni
     A file refused by the checks is left out whole and quarantined after; the others commit
     together. A file seen before without going in (quarantined once, its log row has a history),
     or whose samples another ingester removed, takes the one-file path, as do all of them if the
-    transaction fails in the database (another ingester inserted the same gear set first): one
-    transaction a file, retried, finds out which file that was.
+    transaction fails (another ingester inserted the same gear set first, the same content twice in
+    the batch, a file gone from the inbox, a full disk): one transaction a file, retried, finds out
+    which file that was, quarantines it or stops the run with StorageFault, as before.
     """
     shas = [sha for _, sha, _, _ in benches]
     try:
@@ -241,7 +242,7 @@ def _store_benches(benches: list, sessions, series: SeriesStore, cache: store.Ni
             settled |= {sha: (QUARANTINED, refused[k]) if k in refused else (INGESTED, None)
                         for k, (sha, _) in enumerate(fresh)}
         return settled
-    except DBAPIError:
+    except Exception:  # noqa: BLE001 - rolled back whole; the one-file path settles each file as it always did
         return {}
 
 
