@@ -153,6 +153,8 @@ class GearSet(Base):
     rack_serial: Mapped[str] = mapped_column(String(64), unique=True)
     pinion_serial: Mapped[str] = mapped_column(String(64), unique=True)
     product_id: Mapped[str] = mapped_column(String(64), index=True)
+    # The pinion's lot, from the first bench file that names one (migration 0006); NULL: none did.
+    pinion_lot: Mapped[str | None] = mapped_column(String(64))
 
 
 class BenchRun(ChannelSummary, Base):
@@ -336,7 +338,8 @@ class Diagnosis(Base):
     prediction_id: Mapped[int] = mapped_column(ForeignKey("predictions.id"))
     cmm_report_id: Mapped[int | None] = mapped_column(ForeignKey("cmm_reports.id"))
     # Where and when, for the prevalence views: the run's station and bench day (a date column, as
-    # gear_set_quality has it), the report's batch, the pinion lot (NULL: no plant file names it yet).
+    # gear_set_quality has it), the report's batch, the pinion lot (the gear set's, as its bench
+    # log named it; NULL: none did).
     station: Mapped[str] = mapped_column(String(64), index=True)
     tested_on: Mapped[date] = mapped_column(Date, index=True)
     batch: Mapped[str | None] = mapped_column(String(64))

@@ -704,6 +704,12 @@ DIAGNOSIS_COLUMNS = ("gear_set_serial", "model_version", "bench_run_id", "cmm_re
                      "batch", "pinion_lot", "status", "error", "n_missing", "n_unexplained", "report")
 
 
+def _pinion_lot():
+    """A diagnosis's pinion lot: its own (the stage copies the gear set's), else its gear set's (rows
+    stored before the lot was), as the views of migration 0006 read it; the query joins ``gear_sets``."""
+    return func.coalesce(m.Diagnosis.pinion_lot, m.GearSet.pinion_lot)
+
+
 def has_diagnoses(conn: Connection) -> bool:
     """Whether the store has the diagnosis stage's tables (a store last migrated before 0004 has not)."""
     return inspect(conn).has_table(m.Diagnosis.__tablename__)
@@ -719,9 +725,9 @@ def stored_diagnoses(conn: Connection, serials: Sequence[str], model_version: st
     if not has_diagnoses(conn) or not serials:
         return pd.DataFrame(columns=[*DIAGNOSIS_COLUMNS, "missing", "unexplained"])
     stmt = (select(d.gear_set_serial, mv.name.label("model_version"), d.bench_run_id, d.cmm_report_id, d.station,
-                   d.tested_on, d.batch, d.pinion_lot, d.status, d.error, d.n_missing, d.n_unexplained, d.report,
+                   d.tested_on, d.batch, _pinion_lot().label("pinion_lot"), d.status, d.error, d.n_missing, d.n_unexplained, d.report,
                    d.unexplained)
-            .join(mv, mv.id == d.model_version_id).where(d.gear_set_serial.in_(list(serials)))
+            .join(mv, mv.id == d.model_version_id).join(m.GearSet, m.GearSet.serial == d.gear_set_serial).where(d.gear_set_serial.in_(list(serials)))
             .order_by(d.gear_set_serial, mv.name))
     if model_version:
         stmt = stmt.where(mv.name == model_version)
@@ -746,16 +752,18 @@ def effect_prevalence(conn: Connection, by: str | None, filters: Filters = Filte
     columns = [name, "effect", "n_diagnosed", "n_missing", "prevalence"]
     if not has_diagnoses(conn):
         return pd.DataFrame(columns=columns)
-    d, e = m.Diagnosis, m.DiagnosisEffect
-    group = (func.coalesce(getattr(d, by), "(none)") if by in ("batch", "pinion_lot") else getattr(d, by)) \
-        if by else literal("all")
+    d, e, gs = m.Diagnosis, m.DiagnosisEffect, m.GearSet
+    column = _pinion_lot() if by == "pinion_lot" else getattr(d, by) if by else None
+    group = (func.coalesce(column, "(none)") if by in ("batch", "pinion_lot") else column) if by else literal("all")
     where = _diagnosis_where(filters, model_version)
     grouped = [group] if by else []
     diagnosed = pd.DataFrame(conn.execute(select(group.label(name), func.count().label("n_diagnosed"))
-                                          .select_from(d).where(*where).group_by(*grouped)).all(),
+                                          .select_from(d).join(gs, gs.serial == d.gear_set_serial)
+                                          .where(*where).group_by(*grouped)).all(),
                              columns=[name, "n_diagnosed"])
     found = pd.DataFrame(conn.execute(select(group.label(name), e.effect, func.count().label("n_missing"))
-                                      .select_from(d).join(e, e.diagnosis_id == d.id).where(*where)
+                                      .select_from(d).join(gs, gs.serial == d.gear_set_serial)
+                                      .join(e, e.diagnosis_id == d.id).where(*where)
                                       .group_by(*grouped, e.effect)).all(), columns=[name, "effect", "n_missing"])
     if not by:
         diagnosed[name], found[name] = "all", "all"

@@ -171,3 +171,85 @@ def test_gear_set_paired_differently_is_a_bad_file(inbox, data_dir, db_url, head
     after = counts_of(db_url)
     assert after.pop("ingest_log") == before.pop("ingest_log") + 1
     assert after == before
+
+
+def _with_lot(text: str, lot: str | None, start: str) -> str:
+    """A bench CSV's text with its pinion lot (None: no such line) and another start time."""
+    head = "# pinion_serial:"
+    line = next(line for line in text.splitlines() if line.startswith(head))
+    return text.replace(line, line + ("" if lot is None else f"\n# pinion_lot: {lot}")).replace("09:09:00", start)
+
+
+def _lots(db_url: str) -> dict:
+    engine = create_engine(db_url)
+    with engine.connect() as conn:
+        lots = dict(conn.execute(select(models.GearSet.serial, models.GearSet.pinion_lot)).all())
+    engine.dispose()
+    return lots
+
+
+def test_the_pinion_lot_is_stored_with_the_gear_set_and_never_contradicted(inbox, data_dir, db_url):
+    run_ingest(inbox, data_dir, db_url)
+    assert set(_lots(db_url).values()) == {None}                     # the examples name no lot: NULL
+    text = (EXAMPLES[0].parents[1] / "bench" / "GS26-00002_pinion_drive.csv").read_text()
+    (inbox / "retest_1.csv").write_text(_with_lot(text, "PL26-004", "12:09:00"))
+    assert run_ingest(inbox, data_dir, db_url).exit_code == 0
+    assert _lots(db_url)["GS26-00002"] == "PL26-004"                 # the first file naming a lot sets it
+    (inbox / "retest_2.csv").write_text(_with_lot(text, None, "13:09:00"))
+    assert run_ingest(inbox, data_dir, db_url).exit_code == 0
+    assert _lots(db_url)["GS26-00002"] == "PL26-004"                 # a file naming none leaves it
+    before = counts_of(db_url)
+    (inbox / "retest_3.csv").write_text(_with_lot(text, "PL26-005", "14:09:00"))
+    summary = run_ingest(inbox, data_dir, db_url)
+    assert summary.exit_code == EXIT_QUARANTINED
+    assert "'pinion_lot'" in summary.errors[0][1] and "is of lot PL26-004, this file says PL26-005" in summary.errors[0][1]
+    after = counts_of(db_url)
+    assert after.pop("ingest_log") == before.pop("ingest_log") + 1 and after == before
+    assert _lots(db_url)["GS26-00002"] == "PL26-004"
+
+
+def test_a_bad_bench_file_in_a_batch_is_quarantined_whole_and_the_others_go_in(tmp_path, db_url):
+    """The bench files of a batch share one transaction: the one that contradicts a gear set the same
+    batch pairs (its pinion is another gear set's) is left out whole, every other file goes in."""
+    from rackqc.pipeline.ingest.run import BATCH
+    from rackqc.sample_data.plant import generate_plant
+
+    truth = generate_plant(tmp_path / "plant", 4, 8)
+    inbox = tmp_path / "plant" / "inbox"
+    bad = next(r["file"] for r in truth["gear_sets"]["GS26-00003"]["runs"] if r["file"].endswith(".csv"))
+    text = (inbox / bad).read_text(encoding="utf-8")
+    (inbox / bad).write_text(text.replace("# pinion_serial: PN26-00003", "# pinion_serial: PN26-00001"),
+                             encoding="utf-8")
+    n_bench = sum(len(g["runs"]) for g in truth["gear_sets"].values())
+    assert n_bench <= BATCH                                       # one batch: the case under test
+
+    summary = run_ingest(inbox, tmp_path / "data", db_url)
+
+    assert summary.exit_code == EXIT_QUARANTINED and len(summary.errors) == 1
+    assert summary.errors[0][0].endswith(Path(bad).name) and "PN26-00001" in summary.errors[0][1]
+    counts = counts_of(db_url)
+    assert counts["bench_runs"] == n_bench - 1 and counts["gear_sets"] == 4
+    assert (tmp_path / "data" / "quarantine").exists() and files_below(inbox) == set()
+    engine = create_engine(db_url)
+    with engine.connect() as conn:
+        pinions = dict(conn.execute(select(models.GearSet.serial, models.GearSet.pinion_serial)).all())
+        logs = conn.execute(select(models.IngestLog.file_name, models.IngestLog.status)).all()
+    engine.dispose()
+    assert pinions == {f"GS26-0000{i}": f"PN26-0000{i}" for i in range(1, 5)}
+    assert sorted(s for name, s in logs if name == Path(bad).name) == ["quarantined"]
+    series = SeriesStore(tmp_path / "data" / "series")           # the refused file's samples are removed
+    stored = {str(p.relative_to(series.root)) for p in series.root.rglob("*.parquet")}
+    assert len(stored) == n_bench - 1
+
+
+def test_the_same_bench_file_twice_in_one_batch_goes_in_once(inbox, data_dir, db_url):
+    """Two names, one content, one batch: the batch's shared transaction fails on the content's unique
+    hash and the files take one transaction each, so the first goes in and the second is skipped."""
+    bench = EXAMPLES[0].parents[1] / "bench"
+    shutil.copy(bench / "GS26-00002_pinion_drive.csv", inbox / "GS26-00002_pinion_drive_copy.csv")
+    summary = run_ingest(inbox, data_dir, db_url)
+    assert summary.exit_code == 0, summary.errors
+    assert summary.counts["skipped"] == 1
+    counts = counts_of(db_url)
+    assert counts["bench_runs"] == 8 and counts["ingest_log"] == 12
+    assert files_below(inbox) == set()

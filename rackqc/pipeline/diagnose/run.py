@@ -95,6 +95,7 @@ class GearSetTask:
     product_id: str
     design: dict | None            # None: the store has no design file for the product
     jobs: tuple[Job, ...]
+    pinion_lot: str | None = None  # as the bench log named it (NULL: none did)
 
 
 def diagnose_stage(engine: Engine, series: SeriesStore, serials: Sequence[str] | None = None,
@@ -133,7 +134,7 @@ def plan(conn: Connection, serials: Sequence[str] | None, summary: DiagnoseSumma
     """The gear sets to diagnose now, and the ids of stored diagnoses no current baseline backs."""
     BR, GS = m.BenchRun, m.GearSet
     runs = (select(BR.id, BR.gear_set_serial, BR.station, BR.operator, BR.started_at, BR.series_path,
-                   GS.rack_serial, GS.product_id)
+                   GS.rack_serial, GS.product_id, GS.pinion_lot)
             .join(GS, GS.serial == BR.gear_set_serial).where(BR.test == TEST))
     if serials:
         runs = runs.where(BR.gear_set_serial.in_(list(serials)))
@@ -183,7 +184,8 @@ def plan(conn: Connection, serials: Sequence[str] | None, summary: DiagnoseSumma
                             report, batch, digest, uncertainty))
         if jobs:
             tasks.append(GearSetTask(run.gear_set_serial, run.rack_serial, run.product_id,
-                                     designs.get(run.product_id), tuple(jobs)))
+                                     designs.get(run.product_id), tuple(jobs),
+                                     None if pd.isna(run.pinion_lot) else run.pinion_lot))
     stale = [i for key, (i, _h) in stored.items() if key not in backed]
     return tasks, stale
 
@@ -266,7 +268,8 @@ def diagnosis_rows(task: GearSetTask, job: Job, report: dict) -> tuple[dict, lis
 def _row(task: GearSetTask, job: Job, status: str, error: str | None) -> dict:
     return {"gear_set_serial": task.serial, "bench_run_id": job.bench_run_id, "model_version_id": job.model_version_id,
             "version": job.version, "prediction_id": job.prediction_id, "cmm_report_id": job.cmm_report_id,
-            "station": job.station, "tested_on": job.started_at.date(), "batch": job.batch, "pinion_lot": None,
+            "station": job.station, "tested_on": job.started_at.date(), "batch": job.batch,
+            "pinion_lot": task.pinion_lot,
             "status": status, "error": error, "n_missing": 0, "n_unexplained": 0, "unexplained": [], "report": None,
             "input_hash": job.input_hash, "computed_at": datetime.now(),
             **{column: None for pair in channel_columns().values() for column in pair}}
