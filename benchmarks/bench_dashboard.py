@@ -136,7 +136,7 @@ def store_with_long_run(work: Path) -> tuple[Path, str]:
     """A small plant whose first rack-drive run is resampled to SAMPLES samples."""
     generate_plant(work / "plant", n_sets=2, seed=11, hidden=("pinion_runout",))
     data = work / "store"
-    run_ingest(work / "plant" / "inbox", data, None)
+    run_ingest(work / "plant" / "inbox", data, None, settle_s=0)
     settings = Settings.load(data_dir=data)
     engine = make_engine(settings.db_url)
     series = SeriesStore(settings.series_root)
@@ -225,7 +225,7 @@ def cached_store(cache: Path | None, work: Path, n_sets: int, per_night: int) ->
     target.parent.mkdir(parents=True, exist_ok=True)
     demo = work / "demo"
     generate_plant(work / "demo-plant", n_sets=2, seed=5, hidden=("pinion_runout",))
-    run_ingest(work / "demo-plant" / "inbox", demo, None)
+    run_ingest(work / "demo-plant" / "inbox", demo, None, settle_s=0)
     t0 = time.perf_counter()
     large_store(target, n_sets, demo, per_night)
     built = time.perf_counter() - t0

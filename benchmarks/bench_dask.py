@@ -70,7 +70,7 @@ def main() -> None:
     try:
         generate_plant(work / "plant", n_sets=args.sets, seed=7)
         data, db = work / "data", f"sqlite:///{work / 'data' / 'rackqc.sqlite'}"
-        assert run_ingest(work / "plant" / "inbox", data, db).exit_code == 0
+        assert run_ingest(work / "plant" / "inbox", data, db, settle_s=0).exit_code == 0
         engine = make_engine(db)
         upgrade(engine)
         series = SeriesStore(data / "series")

@@ -73,7 +73,7 @@ def main() -> None:
         start = time.perf_counter()
         racks = sum(read_dfq(p).values["rack_serial"].nunique() for p in dfq)
         dfq_rate = racks / (time.perf_counter() - start)
-        run_ingest(inbox, data, db)                      # products and CMM: not timed
+        run_ingest(inbox, data, db, settle_s=0)          # products and CMM: not timed
 
         bare, bare_cpu = min(bare_read_seconds(files) for _ in range(3))
         shutil.copytree(staged, bench)
@@ -92,7 +92,7 @@ def main() -> None:
         start, cpu = time.perf_counter(), time.process_time()
         if profile:
             profile.enable()
-        summary = run_ingest(inbox, data, db, workers=args.workers)
+        summary = run_ingest(inbox, data, db, workers=args.workers, settle_s=0)
         if profile:
             profile.disable()
         ingest, ingest_cpu = time.perf_counter() - start, time.process_time() - cpu

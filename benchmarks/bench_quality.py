@@ -51,7 +51,7 @@ def main() -> None:
     try:
         generate_plant(work / "plant", n_sets=args.sets, seed=11, sets_per_day=args.sets)
         data, db = work / "data", f"sqlite:///{work / 'data' / 'rackqc.sqlite'}"
-        run_ingest(work / "plant" / "inbox", data, db)
+        run_ingest(work / "plant" / "inbox", data, db, settle_s=0)
         run_compute(data, db)
         engine, series = make_engine(db), SeriesStore(data / "series")
         with engine.connect() as conn:

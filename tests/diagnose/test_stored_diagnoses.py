@@ -194,6 +194,9 @@ def test_the_pinion_lot_query_has_a_group_per_lot_of_the_bench_logs(diagnosis_st
     sizes = got.groupby("pinion_lot")["n_diagnosed"].first().to_dict()
     truth = pd.Series({s: i["pinion_lot"] for s, i in diagnosis_store.truth["gear_sets"].items()})
     assert sizes == truth.value_counts().to_dict()
+    # The stage writes each diagnosis's own lot (the gear set's), so SQL over diagnoses alone groups by it.
+    own = diagnosis_store.frame("SELECT gear_set_serial, pinion_lot FROM diagnoses")
+    assert dict(zip(own["gear_set_serial"], own["pinion_lot"])) == truth[list(own["gear_set_serial"])].to_dict()
 
 
 @pytest.mark.parametrize("by", [*GROUP_OF.values(), None])
