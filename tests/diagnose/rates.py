@@ -1,6 +1,6 @@
 """The rates of issue 13's harder proof, graded against the generator's truth: docs/diagnosis.md's table.
 
-    python tests/diagnose/rates.py [--sets 12] [--seed 1]
+    python tests/diagnose/rates.py [--sets 12] [--seed 1] [--workers 2]
 
 Every scenario is a fresh plant (seed from --seed and the scenario), its rack-drive runs read back
 with the real readers and diagnosed against the analytical model on the CMM report each run uses.
@@ -16,11 +16,12 @@ import argparse
 import sys
 import tempfile
 import zlib
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).parent))
+sys.path[:0] = [str(Path(__file__).parent), str(Path(__file__).parent.parent)]   # conftest, diagnoseplant
 from conftest import _amplitude_errors, read_cases  # noqa: E402
 
 from rackqc.pipeline.diagnose import diagnose  # noqa: E402
@@ -61,27 +62,33 @@ def grade(name: str, plant: dict, case, d) -> dict:
     return out
 
 
+def scenario_row(name: str, plant: dict, sets: int, seed0: int) -> str:
+    """One table row: a fresh plant of ``sets`` gear sets for the scenario, diagnosed and graded."""
+    seed = zlib.crc32(f"{seed0}:{name}".encode())
+    with tempfile.TemporaryDirectory() as tmp:
+        generate_plant(tmp, sets, seed, **plant)
+        grades = [grade(name, plant, c, diagnose(c.run, c.product, c.rack, c.prediction()))
+                  for c in read_cases(Path(tmp), seed)]
+    n = len(grades)
+    found = [g["found"] for g in grades if "found" in g]
+    return (f"| {name} | {n} | {sum(g['false'] for g in grades)} | "
+            f"{f'{sum(found)} of {len(found)}' if found else '–'} | {sum(g['floor'] for g in grades)} of {n} |")
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sets", type=int, default=12)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--only", default="", help="scenarios whose name contains this")
+    ap.add_argument("--workers", type=int, default=2, help="processes, one scenario each (default 2)")
     args = ap.parse_args(argv)
     print("| scenario | gear sets | catalogue effect wrongly concluded | its finding | floors within ±20 % |")
     print("| --- | --- | --- | --- | --- |")
-    for name, plant in SCENARIOS:
-        if args.only not in name:
-            continue
-        seed = zlib.crc32(f"{args.seed}:{name}".encode())
-        with tempfile.TemporaryDirectory() as tmp:
-            generate_plant(tmp, args.sets, seed, **plant)
-            grades = [grade(name, plant, c, diagnose(c.run, c.product, c.rack, c.prediction()))
-                      for c in read_cases(Path(tmp), seed)]
-        n = len(grades)
-        found = [g["found"] for g in grades if "found" in g]
-        print(f"| {name} | {n} | {sum(g['false'] for g in grades)} | "
-              f"{f'{sum(found)} of {len(found)}' if found else '–'} | {sum(g['floor'] for g in grades)} of {n} |",
-              flush=True)
+    chosen = [(name, plant) for name, plant in SCENARIOS if args.only in name]
+    with ProcessPoolExecutor(max(1, args.workers)) as pool:
+        rows = [pool.submit(scenario_row, name, plant, args.sets, args.seed) for name, plant in chosen]
+        for row in rows:
+            print(row.result(), flush=True)
 
 
 if __name__ == "__main__":

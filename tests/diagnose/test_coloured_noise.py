@@ -25,7 +25,7 @@ def test_the_stroke_difference_finds_the_ar1_noise_and_ignores_what_is_locked_to
     friction = 3.0 * kin.direction
     white = rng.normal(0.0, 0.4, len(s))
     found = estimate_coloured(locked + friction + white + ar1_noise(0.99, 0.3, len(s), rng), s, kin.direction, 0.4)
-    assert found is not None and 0.98 < found.phi < 0.996 and 0.15 < found.sigma < 0.36, found
+    assert found is not None and 0.98 < found.phi < 0.996 and 0.24 < found.sigma < 0.36, found
     # White noise and anything the two strokes share: nothing coloured.
     assert estimate_coloured(locked + friction + rng.normal(0.0, 0.4, len(s)), s, kin.direction, 0.4) is None
 

@@ -29,18 +29,17 @@ def test_a_wrong_baseline_is_reported_as_model_form_not_as_a_catalogue_effect(er
                                                                              seed_for):
     truth, runs = diagnosed(tmp_path, read_plant, seed_for, model_errors=(error,))
     for case, d in runs:
-        # A known gap, in docs/diagnosis.md's rate table: a 0.3-0.6 mm shift still makes a catalogue
-        # effect beside the finding in about 3 of 10 gear sets; the engagement shape in none of 10.
-        if error == "engagement_shape":
-            assert d.missing == (), f"{case.label()}: {error} taken for {d.missing}"
+        # A 0.3-0.6 mm shift made a catalogue effect beside the finding in 3 of 10 gear sets while the
+        # noise model stayed in the bench's frame (rates.py --sets 10 --seed 1 before the re-registration).
+        assert d.missing == (), f"{case.label()}: {error} taken for {d.missing}"
         found = [u for u in d.unexplained if u.domain == "model_form" and u.detail["term"] == term]
         assert found, f"{case.label()}: {error} not reported: {[u.domain for u in d.unexplained]}"
         assert "not a physical effect" in found[0].description
         true = truth["gear_sets"][case.gear_set]["model_errors"][error]
         if error == "engagement_shape":       # the smoothstep blend: a = 1, c = 0
             assert found[0].detail["params"]["a"] == pytest.approx(1.0, abs=0.2), f"{case.label()}: {found[0]}"
-        else:                                  # the shift, shared with the shape term: its sign and size
-            assert 0.4 * abs(true) < found[0].detail["params"]["delta"] * (1 if true > 0 else -1) < 1.2 * abs(true), \
+        else:                                  # the exact shift b(s + δ) − b(s): δ itself, within 20 %
+            assert found[0].detail["params"]["delta"] == pytest.approx(true, rel=0.2), \
                 f"{case.label()}: δ {found[0].detail['params']} vs {true}"
 
 

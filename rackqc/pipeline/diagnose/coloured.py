@@ -5,9 +5,14 @@ vibrates, AR(1) noise x_k = φ x_{k−1} + e_k of standard deviation σ_c. It is
 where no effect can be: the difference of the two strokes at the same rack positions, which
 cancels everything locked to the rack or the pinion (the CMM's per-space error, a bow, pinion
 patterns) and, after a constant and a line (friction, a linear drift) are removed, holds twice the
-white noise and the two strokes' coloured noise. Its autocovariance c(τ) at two lags beyond the
-white noise (τ1 = 5 and τ2 = 50 samples) gives φ = (c(τ2)/c(τ1))^(1/(τ2−τ1)) and
-σ_c² = c(τ1)/(2φ^τ1).
+white noise and the two strokes' coloured noise. Its variogram γ(τ) = ½·mean((d_{k+τ} − d_k)²) at
+lags τ = 5 … 1000 samples is W + 2σ_c²(1 − φ^τ) (W the white part, the interpolation of the other
+stroke included; 2σ_c²: the two strokes' noise); W, σ_c² ≥ 0 by least squares for each φ of a grid (1 − φ from 0.3 down to the
+slowest the run can show, :data:`SLOWEST`), the best φ kept. A variogram does not see anything that
+lowers the autocovariance by the same amount at every lag: the line removed (it takes a large part
+of the slowest noise) and the strokes' cancellation near the turning point. The autocovariance at
+lags 5 and 50, used before, read σ_c 0.18-0.26 µm for a true 0.4 µm at φ 0.999, φ 0.992-0.997, and
+let a catalogue effect be concluded on 2 of 10 such clean gear sets (docs/diagnosis.md).
 
 An effect's χ² gain was weighed under white noise. Under white plus AR(1) noise the variance of
 its fitted amplitude grows by
@@ -26,7 +31,12 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.signal import lfilter
 
-LAGS = (5, 50)
+LAGS = (5, 10, 20, 50, 100, 200, 500, 1000)
+#: The slowest noise told from a drift: correlation over at most 1/SLOWEST of the stroke difference.
+#: Beyond that, σ_c and φ are no longer separable (only σ_c²(1 − φ) is seen, and σ_c grows without
+#: bound as φ → 1); the grid stops at the largest φ the run can show.
+SLOWEST = 2.0
+_GRID = 60
 #: Coloured noise smaller than this share of the white noise's variance is not worth the name.
 MIN_SHARE = 0.01
 
@@ -46,21 +56,33 @@ def estimate_coloured(residual: np.ndarray, rack_position_mm: np.ndarray, direct
     s = np.asarray(rack_position_mm, float)
     d = np.asarray(direction)
     up, down = np.flatnonzero(d > 0), np.flatnonzero(d < 0)
-    if len(up) < 4 * LAGS[1] or len(down) < 4 * LAGS[1]:
+    if len(up) < 3 * LAGS[-1] or len(down) < 3 * LAGS[-1]:
         return None
     order = np.argsort(s[down])
     inside = (s[up] >= s[down].min()) & (s[up] <= s[down].max())
     rows = up[inside]
     diff = r[rows] - np.interp(s[rows], s[down][order], r[down][order])
     diff = diff - np.polyval(np.polyfit(s[rows], diff, 1), s[rows])
-    c1, c2 = (float(np.mean(diff[:-lag] * diff[lag:])) for lag in LAGS)
-    if not (c1 > 0 and c2 > 0 and c2 < c1):
-        return None
-    phi = (c2 / c1) ** (1.0 / (LAGS[1] - LAGS[0]))
-    sigma2 = c1 / (2.0 * phi ** LAGS[0])
+    lags = np.array([lag for lag in LAGS if lag < len(diff) // 2])
+    gamma = np.array([0.5 * float(np.mean((diff[lag:] - diff[:-lag]) ** 2)) for lag in lags])
+    phi, sigma2 = _fit_variogram(lags, gamma, 1.0 - SLOWEST / len(diff))
     if not (np.isfinite(sigma2) and sigma2 > MIN_SHARE * sigma_white ** 2):
         return None
-    return ColouredNoise(float(phi), float(np.sqrt(sigma2)))
+    return ColouredNoise(float(phi), float(np.sqrt(sigma2 / 2.0)))
+
+
+def _fit_variogram(lags: np.ndarray, gamma: np.ndarray, phi_max: float) -> tuple[float, float]:
+    """(φ, v) of γ(τ) ≈ W + v(1 − φ^τ), W and v ≥ 0 by least squares on a grid of φ ≤ phi_max."""
+    best = (float("inf"), 0.0, 0.0)
+    for phi in 1.0 - np.geomspace(0.3, 1.0 - phi_max, _GRID):
+        design = np.column_stack([np.ones(len(lags)), 1.0 - phi ** lags])
+        (white, sigma2), *_ = np.linalg.lstsq(design, gamma, rcond=None)
+        if sigma2 < 0 or white < 0:
+            continue
+        misfit = float(np.sum((design @ (white, sigma2) - gamma) ** 2))
+        if misfit < best[0]:
+            best = (misfit, float(phi), float(sigma2))
+    return best[1], best[2]
 
 
 def inflation(contribution: np.ndarray, noise: ColouredNoise, sigma_white: float) -> float:

@@ -10,8 +10,8 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, field
-from typing import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -28,7 +28,8 @@ from rackqc.pipeline.diagnose.coloured import ColouredNoise, estimate_coloured
 from rackqc.pipeline.diagnose.consistency import BLOCK_PITCHES, drop_noise_explained, drop_unpredictive, position_folds
 from rackqc.pipeline.diagnose.fit import model_residuals
 from rackqc.pipeline.diagnose.floor import Floor, refine_floor
-from rackqc.pipeline.diagnose.model_form import describe, is_model_form, model_form_terms
+from rackqc.pipeline.diagnose.model_form import CHANNELS as MODEL_FORM_CHANNELS
+from rackqc.pipeline.diagnose.model_form import describe, is_model_form, model_form_terms, shifted_along_stroke
 from rackqc.pipeline.diagnose.problem import Problem, build_problem
 from rackqc.pipeline.diagnose.residuals import raw_residuals, remove_offset, rms
 from rackqc.pipeline.diagnose.rundata import UNITS, RunData
@@ -156,6 +157,16 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
               cmm_uncertainty: Mapping[str, float] | None) -> Diagnosis:
     problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True)
     selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
+    shift = frame_shift(selection)
+    shift_findings: tuple[Structure, ...] = ()
+    if shift is not None:
+        # The bench's position frame is off the CMM's: the rack's per-space scatter reaches the bench at
+        # the shifted positions too, so the whole diagnosis is made again in the CMM's frame (a noise model
+        # left in the bench's frame holds a per-space slope pattern a pinion pattern half follows).
+        shift_findings = model_form_findings(problem, selection, lambda name: _kind(name) == "position_shift")
+        run_data, baseline_prediction = in_cmm_frame(run_data, _channels(baseline_prediction), shift)
+        problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True)
+        selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
     folds = position_folds(run_data.kinematics.rack_position_mm, BLOCK_PITCHES * product.transverse_pitch_mm)
     selection = drop_unpredictive(problem, selection, folds, lambda name: not is_model_form(name))
     coloured = coloured_noise(problem, model_residuals(problem, selection.final), run_data.kinematics)
@@ -167,7 +178,8 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     channels = channel_reports(problem, remaining, floors)
     unexplained = unexplained_structure(problem, selection, remaining, floors, run_data.kinematics, product, rack)
     missing = tuple(c.name for c in selection.candidates if c.selected and c.plausible and not is_model_form(c.name))
-    unexplained = tuple(sorted(model_form_findings(problem, selection) + unexplained, key=_report_order))
+    unexplained = tuple(sorted(shift_findings + model_form_findings(problem, selection) + unexplained,
+                               key=_report_order))
     kin = run_data.kinematics
     phase = mesh_phase(kin.pinion_angle_deg, kin.rack_position_mm, rack.position_mm, product.pinion.teeth)
     note = "" if problem.channels else (
@@ -261,16 +273,46 @@ def model_form_handicap(name: str) -> float:
     return MODEL_FORM_HANDICAP if is_model_form(name) else 0.0
 
 
-def model_form_findings(problem: Problem, selection: Selection) -> tuple[Structure, ...]:
-    """The selected model-form terms, in words, under ``unexplained`` (domain ``model_form``)."""
+def model_form_findings(problem: Problem, selection: Selection,
+                        which: Callable[[str], bool] = lambda name: True) -> tuple[Structure, ...]:
+    """The selected model-form terms (those ``which`` names), in words, under ``unexplained``
+    (domain ``model_form``)."""
     out = []
     for c in selection.candidates:
-        if c.selected and c.plausible and is_model_form(c.name):
+        if c.selected and c.plausible and is_model_form(c.name) and which(c.name):
             term = problem.terms[c.name].effect
             out.append(Structure(term.channel, "model_form", describe(term, c.params, c.explained_fraction),
                                  c.explained_fraction, {"term": term.kind, "params": dict(c.params),
                                                         "stderr": dict(c.stderr), "criterion": c.criterion}))
     return tuple(out)
+
+
+def _kind(name: str) -> str:
+    return name.split(":")[1] if is_model_form(name) else ""
+
+
+def frame_shift(selection: Selection) -> float | None:
+    """δ (mm) of the selected ``position_shift`` model-form terms, their inverse-variance mean over the
+    channels that have one (None: no shift selected)."""
+    shifts = [(c.params["delta"], c.stderr.get("delta", float("nan"))) for c in selection.candidates
+              if c.selected and c.plausible and _kind(c.name) == "position_shift"]
+    if not shifts:
+        return None
+    weights = [1.0 / e ** 2 if np.isfinite(e) and e > 0 else 1.0 for _, e in shifts]
+    return float(np.average([d for d, _ in shifts], weights=weights))
+
+
+def in_cmm_frame(run_data: RunData, predicted: Mapping[str, np.ndarray],
+                 shift_mm: float) -> tuple[RunData, dict[str, np.ndarray]]:
+    """The run with its rack positions moved by ``shift_mm`` into the CMM report's frame, and the baseline
+    of the model-form channels (yoke travel, roll) read there: what the model would have predicted with
+    the frames aligned. The other channels' predictions are left as they are."""
+    kin = run_data.kinematics
+    s, direction = np.asarray(kin.rack_position_mm, float), np.asarray(kin.direction)
+    moved = replace(kin, rack_position_mm=s + shift_mm)
+    baseline = dict(predicted) | {ch: shifted_along_stroke(np.asarray(predicted[ch], float), s, direction, shift_mm)
+                                  for ch in MODEL_FORM_CHANNELS if ch in predicted}
+    return replace(run_data, kinematics=moved), baseline
 
 
 def excess_structure(name: str, floor: Floor, remaining: np.ndarray) -> Structure:

@@ -14,7 +14,7 @@ term                          contribution                                 says
 ``gain``                      g · b                                        a gain on the prediction
 ``gain_along_stroke``         g · (s/s_half) · (b − b̄)                     a gain varying along the stroke
 ``gain_in_time``              g · (2t/T − 1) · (b − b̄)                     a gain varying in time
-``position_shift``            δ · b'                                       the CMM's and the bench's
+``position_shift``            b(s + δ) − b(s), along each stroke           the CMM's and the bench's
                                                                            position frames differ by δ mm
 ``engagement_shape``          (a·u(1−u)(2u−1) + c·u(1−u)) · b' · Δ         neighbouring spaces share the
                                                                            load in another shape than
@@ -64,6 +64,10 @@ class ModelForm(Effect):
 
     def contribution(self, ctx: EffectContext, params: Mapping[str, float]) -> dict[str, np.ndarray]:
         b = np.asarray(ctx.baseline[self.channel], float)
+        if self.kind == "position_shift":
+            kin = ctx.kinematics
+            return {self.channel: shifted_along_stroke(b, np.asarray(kin.rack_position_mm, float),
+                                                       np.asarray(kin.direction), params["delta"]) - b}
         return {self.channel: _regressors(self.kind, ctx, b) @ np.array([params[p.name] for p in self.parameters])}
 
 
@@ -81,14 +85,39 @@ def _regressors(kind: str, ctx: EffectContext, b: np.ndarray) -> np.ndarray:
         span = max(float(t[-1] - t[0]), 1e-9)
         return ((2 * (t - t[0]) / span - 1.0) * centred)[:, None]
     slope = slope_along_stroke(b, s, np.asarray(kin.direction))
-    if kind == "position_shift":
-        return slope[:, None]
     pos = np.asarray(ctx.rack.position_mm, float)
     j = np.clip(np.searchsorted(pos, s, side="right") - 1, 0, len(pos) - 2)
     width = pos[j + 1] - pos[j]
     u = np.clip((s - pos[j]) / width, 0.0, 1.0)
     dv = slope * width
     return np.column_stack([u * (1 - u) * (2 * u - 1) * dv, u * (1 - u) * dv])
+
+
+def shifted_along_stroke(values: np.ndarray, s: np.ndarray, direction: np.ndarray, delta_mm: float) -> np.ndarray:
+    """``values`` read at rack position s + δ within each stroke: the prediction of a bench whose position
+    frame is δ mm off the CMM's. Interpolated between the run's own samples (the model's prediction is
+    piecewise linear between tooth spaces, seed §5.1, and sampled far finer than a space), extended by
+    the end slope beyond a stroke's ends; values that are not finite stay as they are.
+
+    Exact, not the first-order δ·b': b' jumps at every space, so δ·b' leaves a kink of
+    δ·Δb' at each of them, which a per-tooth pinion pattern half follows (a 0.3-0.6 mm shift then made
+    ``pinion_pitch``/``pinion_helix`` in 3 of 10 clean gear sets, docs/diagnosis.md)."""
+    out = np.array(values, float)
+    edges = np.flatnonzero(np.diff(direction) != 0) + 1
+    for part in np.split(np.arange(len(values)), edges):
+        ok = part[np.isfinite(out[part])]
+        if len(ok) < 2 or np.ptp(s[ok]) <= 0:
+            continue
+        order = ok[np.argsort(s[ok])]
+        x, y = s[order], out[order]
+        target = s[part] + delta_mm
+        inside = np.interp(target, x, y)
+        low_slope = (y[1] - y[0]) / max(x[1] - x[0], 1e-12)
+        high_slope = (y[-1] - y[-2]) / max(x[-1] - x[-2], 1e-12)
+        inside = np.where(target < x[0], y[0] + (target - x[0]) * low_slope, inside)
+        inside = np.where(target > x[-1], y[-1] + (target - x[-1]) * high_slope, inside)
+        out[part] = np.where(np.isfinite(out[part]), inside, out[part])
+    return out
 
 
 def slope_along_stroke(values: np.ndarray, s: np.ndarray, direction: np.ndarray) -> np.ndarray:
