@@ -19,9 +19,11 @@ from dataclasses import replace
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
+from scipy.special import chdtri
 
 from rackqc.pipeline.diagnose.coloured import ColouredNoise, inflation
 from rackqc.pipeline.diagnose.fit import fit_model
+from rackqc.pipeline.diagnose.linalg import pseudo_inverse, scaled_rank
 from rackqc.pipeline.diagnose.problem import Problem, Term
 from rackqc.pipeline.diagnose.selection import Selection
 
@@ -147,3 +149,67 @@ def _without(problem: Problem, selection: Selection, kept: list[str], notes: dic
         candidates.append(c)
     order = [c for c in candidates if c.selected] + [c for c in candidates if not c.selected]
     return Selection(tuple(kept), selection.base, final, tuple(order))
+
+
+#: False-alarm probability of the per-revolution agreement test.
+CONSISTENCY_ALPHA = 1e-3
+
+
+def revolution_segments(rack_position_mm: np.ndarray, travel_per_rev_mm: float) -> np.ndarray:
+    """Segment number of every sample: blocks of rack position one pinion revolution wide, each holding
+    both strokes (disjoint tooth spaces, so the segments' CMM errors are independent); a last block
+    shorter than half a revolution joins its neighbour."""
+    s = np.asarray(rack_position_mm, dtype=float)
+    lowest = np.nanmin(s)
+    count = max(int(np.floor((np.nanmax(s) - lowest) / travel_per_rev_mm + 0.5)), 1)
+    return np.minimum(np.floor((s - lowest) / travel_per_rev_mm).astype(int), count - 1)
+
+
+def segment_disagreement(estimates: Sequence[np.ndarray], covariances: Sequence[np.ndarray]) -> tuple[float, int]:
+    """(χ², dof) of the segments' estimates about their inverse-variance mean: Σ (θ_k − θ̄)ᵀ C_k⁺ (θ_k − θ̄),
+    dof (K − 1) × the parameters the segments determine."""
+    weights = [pseudo_inverse(c) for c in covariances]
+    total = pseudo_inverse(sum(weights))
+    mean = total @ sum(w @ e for w, e in zip(weights, estimates))
+    chi2 = float(sum((e - mean) @ w @ (e - mean) for w, e in zip(weights, estimates)))
+    return chi2, (len(estimates) - 1) * min(scaled_rank(c) for c in covariances)
+
+
+def drop_inconsistent(problem: Problem, selection: Selection, segments: np.ndarray,
+                      checked: Callable[[str], bool]) -> Selection:
+    """The selection without the selected pinion-locked terms (``checked``) whose amplitude parameters,
+    fitted per revolution segment with the other selected terms, disagree beyond their errors
+    (χ² of :func:`segment_disagreement` above its :data:`CONSISTENCY_ALPHA` point): a pinion error
+    repeats every revolution, so one that does not is something else (a shape along the rack, a model
+    error) that a pinion pattern happens to follow in part. Its ``problems`` name the parameter that
+    differs most, with the two most different segments' values ± their errors."""
+    kept = [n for n in selection.selected]
+    names = [n for n in kept if checked(n)]
+    if not names:
+        return selection
+    tangent = {n: problem.terms[n].linearized(selection.final.values[n]) for n in kept}
+    fits = [fit_model(problem.restrict(segments == k), [tangent[m] for m in kept]) for k in np.unique(segments)]
+    notes: dict[str, str] = {}
+    for n in names:
+        term = problem.terms[n]
+        amps = [i for i, p in enumerate(term.parameters) if p.amplitude]
+        estimates = [np.array([f.fits[n].params[term.parameters[i].name] for i in amps]) for f in fits]
+        covariances = [f.fits[n].cov[np.ix_(amps, amps)] for f in fits]
+        chi2, dof = segment_disagreement(estimates, covariances)
+        if dof <= 0 or chi2 <= float(chdtri(dof, CONSISTENCY_ALPHA)):
+            continue
+        notes[n] = _disagreement_words(n, term, amps, estimates, covariances, chi2, dof)
+    return _without(problem, selection, [n for n in kept if n not in notes], notes)
+
+
+def _disagreement_words(name, term, amps, estimates, covariances, chi2, dof) -> str:
+    """'pinion_runout's e differs between revolutions: 18 ± 1 um vs 31 ± 1 um (χ² 120 on 3 dof)'."""
+    values = np.array(estimates)
+    errors = np.sqrt(np.array([np.clip(np.diag(c), 0, None) for c in covariances]))
+    spread = (values.max(axis=0) - values.min(axis=0)) / np.maximum(errors.mean(axis=0), 1e-300)
+    j = int(np.argmax(spread))
+    lo, hi = int(np.argmin(values[:, j])), int(np.argmax(values[:, j]))
+    p = term.parameters[amps[j]]
+    return (f"{name}'s {p.name} differs between revolutions: {values[lo, j]:.3g} ± {errors[lo, j]:.2g} {p.unit} "
+            f"vs {values[hi, j]:.3g} ± {errors[hi, j]:.2g} {p.unit} (χ² {chi2:.1f} on {dof} dof): "
+            "a pinion error repeats every revolution")

@@ -20,12 +20,14 @@ from rackqc.domain.channels import SHORT_NAMES, channel
 from rackqc.domain.kinematics import Kinematics, mesh_phase
 from rackqc.domain.product import Product
 from rackqc.effects.base import EffectContext
+from rackqc.effects.pinion_locked import PinionLockedEffect
 from rackqc.physics.geometry import RackGeometry
 from rackqc.physics.prediction import Prediction
 from rackqc.pipeline.diagnose.candidates import EffectSpec, resolve_effects
 from rackqc.pipeline.diagnose.cmm import expected_space_sigma
 from rackqc.pipeline.diagnose.coloured import ColouredNoise, estimate_coloured
-from rackqc.pipeline.diagnose.consistency import BLOCK_PITCHES, drop_noise_explained, drop_unpredictive, position_folds
+from rackqc.pipeline.diagnose.consistency import (BLOCK_PITCHES, drop_inconsistent, drop_noise_explained,
+                                                  drop_unpredictive, position_folds, revolution_segments)
 from rackqc.pipeline.diagnose.fit import model_residuals
 from rackqc.pipeline.diagnose.floor import Floor, refine_floor
 from rackqc.pipeline.diagnose.model_form import CHANNELS as MODEL_FORM_CHANNELS
@@ -169,6 +171,8 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
         selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
     folds = position_folds(run_data.kinematics.rack_position_mm, BLOCK_PITCHES * product.transverse_pitch_mm)
     selection = drop_unpredictive(problem, selection, folds, lambda name: not is_model_form(name))
+    segments = revolution_segments(run_data.kinematics.rack_position_mm, product.travel_per_rev_mm)
+    selection = drop_inconsistent(problem, selection, segments, lambda name: pinion_locked(problem, name))
     coloured = coloured_noise(problem, model_residuals(problem, selection.final), run_data.kinematics)
     selection = drop_noise_explained(problem, selection, coloured, threshold, lambda name: True)
     remaining = model_residuals(problem, selection.final)
@@ -285,6 +289,11 @@ def model_form_findings(problem: Problem, selection: Selection,
                                  c.explained_fraction, {"term": term.kind, "params": dict(c.params),
                                                         "stderr": dict(c.stderr), "criterion": c.criterion}))
     return tuple(out)
+
+
+def pinion_locked(problem: Problem, name: str) -> bool:
+    """Whether the term is a pinion-locked effect (it must repeat every revolution)."""
+    return isinstance(problem.terms[name].effect, PinionLockedEffect)
 
 
 def _kind(name: str) -> str:
