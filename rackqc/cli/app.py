@@ -187,6 +187,9 @@ def diagnose_cmd(serial: Optional[str] = typer.Option(None, "--serial", help="Ge
                  all_sets: bool = typer.Option(False, "--all", help="Every gear set, aggregated."),
                  model: BaselineChoice = typer.Option("analytical", "--model", help="Baseline model version."),
                  as_json: bool = typer.Option(False, "--json", help="JSON on stdout (docs/diagnosis.md)."),
+                 compare: Optional[BaselineChoice] = typer.Option(
+                     None, "--compare", help="--serial: also predict with this model; its difference from the "
+                                             "baseline competes as a model-form term."),
                  by: str = typer.Option("station", "--by", help="--all: group by station, day, batch or none."),
                  plugins: Optional[list[Path]] = PluginsOpt,
                  data: Optional[Path] = DataOpt, db: Optional[str] = DbOpt,
@@ -208,7 +211,7 @@ def diagnose_cmd(serial: Optional[str] = typer.Option(None, "--serial", help="Ge
                              workers, dask)
         return
     try:
-        run_diagnose(serial, data, db, model.value, as_json, plugins)
+        run_diagnose(serial, data, db, model.value, as_json, plugins, compare.value if compare else None)
     except NotInStore:
         raise unknown_serial(serial) from None
 

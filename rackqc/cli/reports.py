@@ -104,14 +104,14 @@ def run_effects_list(plugins: list[Path] | None = None) -> list[dict]:
 
 
 def run_diagnose(serial: str, data: Path | None, db: str | None, model: str = "analytical", as_json: bool = False,
-                 plugins: list[Path] | None = None) -> dict:
+                 plugins: list[Path] | None = None, compare: str | None = None) -> dict:
     """``rackqc diagnose --serial``: the diagnosis of the gear set's latest rack-drive run;
     --json prints exactly :func:`rackqc.read.explain.contract` on stdout. Raises NotInStore."""
     from rackqc.read.explain import contract, diagnose_serial, open_read_only
 
     store = open_read_only(data, db)
     try:
-        result = diagnose_serial(store, serial, model, plugins)
+        result = diagnose_serial(store, serial, model, plugins, compare)
     finally:
         store.engine.dispose()
     report = contract(result.report)

@@ -88,11 +88,12 @@ def contract(report: dict) -> dict:
 
 
 def diagnose_view(view, model: str = "analytical", plugins: Sequence[str | os.PathLike] | None = None,
-                  stored_versions: Iterable[str] = (), settings=None) -> GearSetDiagnosis:
+                  stored_versions: Iterable[str] = (), settings=None, compare: str | None = None) -> GearSetDiagnosis:
     """Diagnose a :class:`~rackqc.read.gearset.GearSetView`'s latest rack-drive run against ``model``.
 
     The baseline is the compute stage's stored prediction of the version named ``model`` when
-    ``stored_versions`` has it; else the model is run here on the same CMM report.
+    ``stored_versions`` has it; else the model is run here on the same CMM report. ``compare``: another
+    model version whose prediction's difference from the baseline competes as a model-form term.
     """
     from rackqc.pipeline.diagnose import diagnose
     from rackqc.read.diagnosis import model_baseline, run_data
@@ -105,8 +106,10 @@ def diagnose_view(view, model: str = "analytical", plugins: Sequence[str | os.Pa
     baseline = model_baseline(view, model, TEST)
     # The CMM's stated uncertainty (rackqc.toml [cmm_uncertainty], per machine) sets the rack-measurement floor.
     uncertainty = settings.cmm_uncertainty(view.report.get("machine")) if settings is not None else None
+    other = model_baseline(view, compare, TEST) if compare and compare != model else None
     result = diagnose(run_data(view, TEST), view.product, view.rack, baseline, model=model,
-                      plugins=plugin_list(plugins), cmm_uncertainty=uncertainty)
+                      plugins=plugin_list(plugins), cmm_uncertainty=uncertainty, other_prediction=other,
+                      other_model=compare or "")
     return GearSetDiagnosis(result.to_dict(), source)
 
 
@@ -120,7 +123,7 @@ def stored_versions(store, run_id: int) -> set[str]:
 
 
 def diagnose_serial(store, serial: str, model: str = "analytical",
-                    plugins: Sequence[str | os.PathLike] | None = None) -> GearSetDiagnosis:
+                    plugins: Sequence[str | os.PathLike] | None = None, compare: str | None = None) -> GearSetDiagnosis:
     """``rackqc diagnose --serial``; :class:`~rackqc.read.gearset.NotInStore` for an unknown serial."""
     from rackqc.read import queries
     from rackqc.read.gearset import NotInStore, load_gear_set
@@ -133,7 +136,8 @@ def diagnose_serial(store, serial: str, model: str = "analytical",
     view = load_gear_set(store, serial)
     if TEST not in view.runs:
         raise NotInStore(f"Gear set '{serial}' has no {TEST} run to diagnose.")
-    return diagnose_view(view, model, plugins, stored_versions(store, view.runs[TEST].run_id), store.settings)
+    return diagnose_view(view, model, plugins, stored_versions(store, view.runs[TEST].run_id), store.settings,
+                         compare)
 
 
 def all_serials(store) -> list[str]:

@@ -133,7 +133,9 @@ def diagnose(run_data: RunData, product: Product, rack: RackGeometry,
              effects: Iterable[EffectSpec] | None = None, *, model: str = "analytical",
              threshold: float = DELTA_BIC_THRESHOLD,
              plugins: Sequence[str | os.PathLike] | None = None,
-             cmm_uncertainty: Mapping[str, float] | None = None) -> Diagnosis:
+             cmm_uncertainty: Mapping[str, float] | None = None,
+             other_prediction: Prediction | Mapping[str, np.ndarray] | None = None,
+             other_model: str = "multibody") -> Diagnosis:
     """Diagnose one run against candidate effects (default: every registered effect).
 
     run_data: from :func:`~rackqc.pipeline.diagnose.rundata.from_bench_run`.
@@ -144,20 +146,25 @@ def diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     cmm_uncertainty: U (k = 2) per characteristic kind of the CMM that measured ``rack``
     (:meth:`rackqc.config.Settings.cmm_uncertainty`; default :data:`rackqc.config.CMM_UNCERTAINTY`).
 
+    other_prediction: another model's prediction of the same samples (``other_model``, e.g. the multibody
+    one beside an analytical baseline): their difference then competes as a model-form term.
+
     Runs on one BLAS thread, wherever it is called: a fit's last digits follow the thread count, so
     the stored diagnosis (a pool's worker or the stage's own process), ``rackqc diagnose`` and the
     pages give the same numbers for the same run.
     """
     with threadpool_limits(1):
+        other = None if other_prediction is None else (other_model, _channels(other_prediction))
         return _diagnose(run_data, product, rack, baseline_prediction, effects, model, threshold, plugins,
-                         cmm_uncertainty)
+                         cmm_uncertainty, other)
 
 
 def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
               baseline_prediction: Prediction | Mapping[str, np.ndarray], effects: Iterable[EffectSpec] | None,
               model: str, threshold: float, plugins: Sequence[str | os.PathLike] | None,
-              cmm_uncertainty: Mapping[str, float] | None) -> Diagnosis:
-    problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True)
+              cmm_uncertainty: Mapping[str, float] | None,
+              other: tuple[str, Mapping[str, np.ndarray]] | None = None) -> Diagnosis:
+    problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True, other=other)
     selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
     shift = frame_shift(selection)
     shift_findings: tuple[Structure, ...] = ()
@@ -166,8 +173,10 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
         # the shifted positions too, so the whole diagnosis is made again in the CMM's frame (a noise model
         # left in the bench's frame holds a per-space slope pattern a pinion pattern half follows).
         shift_findings = model_form_findings(problem, selection, lambda name: _kind(name) == "position_shift")
-        run_data, baseline_prediction = in_cmm_frame(run_data, _channels(baseline_prediction), shift)
-        problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True)
+        moved, baseline_prediction = in_cmm_frame(run_data, _channels(baseline_prediction), shift)
+        other = None if other is None else (other[0], in_cmm_frame(run_data, other[1], shift)[1])
+        run_data = moved
+        problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True, other=other)
         selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
     folds = position_folds(run_data.kinematics.rack_position_mm, BLOCK_PITCHES * product.transverse_pitch_mm)
     selection = drop_unpredictive(problem, selection, folds, lambda name: not is_model_form(name))
@@ -197,14 +206,16 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
 def prepare(run_data: RunData, product: Product, rack: RackGeometry,
             baseline_prediction: Prediction | Mapping[str, np.ndarray],
             effects: Iterable[EffectSpec] | None = None,
-            plugins: Sequence[str | os.PathLike] | None = None, model_form: bool = False) -> Problem:
+            plugins: Sequence[str | os.PathLike] | None = None, model_form: bool = False,
+            other: tuple[str, Mapping[str, np.ndarray]] | None = None) -> Problem:
     """The run's diagnosis problem: residual channels, their noise models, candidate terms
-    (with ``model_form``, also the generic terms of :mod:`~rackqc.pipeline.diagnose.model_form`)."""
+    (with ``model_form``, also the generic terms of :mod:`~rackqc.pipeline.diagnose.model_form`;
+    ``other``: (model name, its prediction) for the difference of the two as such a term)."""
     predicted = _channels(baseline_prediction)
     ctx = EffectContext(run_data.kinematics, product, rack, predicted)
     candidates = resolve_effects(effects, product, plugins)
     if model_form:
-        candidates += model_form_terms(predicted)
+        candidates += model_form_terms(predicted, other[1] if other else None, other[0] if other else "")
     return build_problem(raw_residuals(run_data, predicted), ctx, candidates)
 
 

@@ -23,9 +23,12 @@ term                          contribution                                 says
 
 (b − b̄: the file's zero is a nuisance offset, and a gain times a constant would be a drift or a
 shape of its own.) The smoothstep blend 3u² − 2u³ of neighbouring values differs from the linear
-one by u(1−u)(2u−1)·Δv, Δv = b'·Δ: ``engagement_shape`` with a = 1. The difference of the
-analytical and the multibody prediction is not a term here: it costs a multibody run (~1 s),
-three times the diagnosis' budget.
+one by u(1−u)(2u−1)·Δv, Δv = b'·Δ: ``engagement_shape`` with a = 1.
+
+When another model's prediction of the same run is given (the multibody one beside the analytical
+baseline), ``model_difference`` g · (b_other − b) competes as well (:class:`ModelDifference`): g ≈ 1
+says the bench follows the other model. The diagnosis never runs a model for it: the caller passes
+the prediction it has (a multibody run costs ~1 s, three times the diagnosis' budget).
 """
 
 from __future__ import annotations
@@ -131,9 +134,37 @@ def slope_along_stroke(values: np.ndarray, s: np.ndarray, direction: np.ndarray)
     return np.where(np.isfinite(out), out, 0.0)
 
 
-def model_form_terms(channels) -> list[ModelForm]:
-    """Every model-form term for the channels of ``channels`` it is built for."""
-    return [ModelForm(kind, ch) for ch in CHANNELS if ch in channels for kind in KINDS]
+class ModelDifference(ModelForm):
+    """The difference between another model's prediction and the baseline's, as a term: g · (b_other − b).
+
+    g = 1: the bench follows the other model (the multibody one's load sharing and contact spikes,
+    issue 15); 0 < g < 1: partly. Built only when both predictions of the run are at hand."""
+
+    PARAMETERS = (Parameter("g", "1", 0.0, -3.0, 3.0, amplitude=True,
+                            doc="share of the other model's difference from the baseline"),)
+
+    def __init__(self, channel: str, difference: np.ndarray, other_model: str):
+        self.kind, self.channel, self.other_model = "model_difference", channel, other_model
+        self.difference = np.where(np.isfinite(difference), difference, 0.0)
+        label = channel_of(channel).label
+        self.name = f"{PREFIX}model_difference:{channel_of(channel).short}"
+        self.physics = f"model form: the {other_model} prediction's difference from the baseline's {label}"
+        self.channels = (channel,)
+        self.parameters = self.PARAMETERS
+
+    def contribution(self, ctx: EffectContext, params: Mapping[str, float]) -> dict[str, np.ndarray]:
+        return {self.channel: params["g"] * self.difference}
+
+
+def model_form_terms(channels, other: Mapping[str, np.ndarray] | None = None,
+                     other_model: str = "multibody") -> list[ModelForm]:
+    """Every model-form term for the channels of ``channels`` it is built for; with ``other`` (another
+    model's prediction of the same samples), also the difference of the two as a term per channel."""
+    terms = [ModelForm(kind, ch) for ch in CHANNELS if ch in channels for kind in KINDS]
+    if other is not None:
+        terms += [ModelDifference(ch, np.asarray(other[ch], float) - np.asarray(channels[ch], float), other_model)
+                  for ch in CHANNELS if ch in channels and ch in other]
+    return terms
 
 
 def is_model_form(name: str) -> bool:
@@ -152,6 +183,9 @@ def describe(term: ModelForm, params: Mapping[str, float], explained: float) -> 
     elif k == "gain_in_time":
         what = (f"the {label} follows the prediction with a gain {'rising' if params['g'] > 0 else 'falling'} "
                 f"{abs(params['g']):.2g} per half run in time")
+    elif k == "model_difference":
+        what = (f"the {label} follows the {term.other_model} prediction's difference from the baseline by "
+                f"{params['g']:.2g} of it")
     elif k == "position_shift":
         what = f"the bench's rack position is {params['delta']:+.3g} mm off the CMM report's space positions"
     else:
