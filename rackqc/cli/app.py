@@ -120,23 +120,69 @@ def sample_data(out: Path = typer.Argument(..., help="Folder to write OUT/inbox 
                 seed: int = typer.Option(1, "--seed"),
                 hidden: str = typer.Option("", "--hidden", help="Hidden effects, comma-separated "
                                                                 "(rackqc effects list names them)."),
+                outside: str = typer.Option("", "--outside", help="Hidden effects no catalogue has, comma-separated: "
+                                                                  "roll_gain_along_stroke, yoke_gain_in_time, "
+                                                                  "within_tooth_ripple, space_dent."),
+                model_errors: str = typer.Option("", "--model-errors", help="The bench's model differs from the "
+                                                 "analytical one: engagement_shape, gain, position_shift "
+                                                 "(comma-separated)."),
+                coloured_noise: Optional[list[str]] = typer.Option(
+                    None, "--coloured-noise", help="AR(1) sensor noise on the rack drive, CHANNEL:PHI:SIGMA in the "
+                                                   "channel's unit, e.g. yoke:0.99:0.2 (µm); repeatable."),
                 overwrite: bool = typer.Option(False, "--overwrite",
                                                help="Replace OUT/inbox and OUT/truth.json if they exist.")) -> None:
-    """Write a synthetic plant in the plant's real formats, with optional hidden effects;
-    exit 2 for an unknown effect or an OUT/inbox that is not empty (without --overwrite)."""
+    """Write a synthetic plant in the plant's real formats, with optional hidden effects, effects outside the
+    catalogue, baseline model errors and coloured sensor noise (docs/diagnosis.md, "The harder generator");
+    exit 2 for an unknown name, a malformed --coloured-noise or an OUT/inbox that is not empty (without
+    --overwrite)."""
+    from rackqc.sample_data.hidden import MODEL_ERRORS, OUTSIDE_EFFECTS
     from rackqc.sample_data.plant import generate_plant
 
-    names = known_effects(hidden, "--hidden")
+    names = known_effects(hidden, "--hidden") + known_names(outside, "--outside", OUTSIDE_EFFECTS)
+    errors = known_names(model_errors, "--model-errors", MODEL_ERRORS)
+    noise = dict(coloured_spec(text) for text in coloured_noise or [])
     inbox = out / "inbox"
     if not overwrite and inbox.is_dir() and any(inbox.iterdir()):
         raise Mistake(f"{inbox} already holds files", "pass --overwrite to replace them, or another folder")
-    generate_plant(out, n_sets=sets, seed=seed, hidden=names, overwrite=overwrite)
+    generate_plant(out, n_sets=sets, seed=seed, hidden=names, overwrite=overwrite, model_errors=errors,
+                   coloured_noise=noise or None)
     say(f"wrote {sets} gear sets to {inbox} (truth in {out / 'truth.json'})")
 
 
 def unknown_serial(serial: str) -> Mistake:
     return Mistake(f"gear set '{serial}' is not in the store", "rackqc list shows the store's gear sets and racks "
                                                            "(rackqc list --help for filters)")
+
+
+def known_names(text: str, option: str, known) -> list[str]:
+    """The comma-separated names of ``option``, each one of ``known``; else a :class:`Mistake` naming them."""
+    names = [n.strip() for n in text.split(",") if n.strip()]
+    wrong = [n for n in names if n not in known]
+    if wrong:
+        raise Mistake(f"{option}: unknown name(s) {', '.join(wrong)}", f"known are {', '.join(sorted(known))}")
+    return names
+
+
+def coloured_spec(text: str) -> tuple[str, tuple[float, float]]:
+    """``CHANNEL:PHI:SIGMA`` of --coloured-noise -> (canonical channel, (φ, σ)); a :class:`Mistake` otherwise."""
+    from rackqc.domain.channels import SHORT_NAMES
+
+    by_short = {short: name for name, short in SHORT_NAMES.items()}
+    parts = text.split(":")
+    hint = "write CHANNEL:PHI:SIGMA, e.g. yoke:0.99:0.2 (φ in [0, 1), σ ≥ 0 in the channel's unit)"
+    if len(parts) != 3:
+        raise Mistake(f"--coloured-noise {text!r} is not CHANNEL:PHI:SIGMA", hint)
+    channel = by_short.get(parts[0].strip(), parts[0].strip())
+    if channel not in SHORT_NAMES:
+        raise Mistake(f"--coloured-noise {text!r}: unknown channel {parts[0]!r}",
+                      f"channels are {', '.join(sorted(by_short))}")
+    try:
+        phi, sigma = float(parts[1]), float(parts[2])
+    except ValueError:
+        raise Mistake(f"--coloured-noise {text!r}: φ and σ must be numbers", hint) from None
+    if not (0.0 <= phi < 1.0 and sigma >= 0.0):
+        raise Mistake(f"--coloured-noise {text!r}: φ {phi:g} or σ {sigma:g} out of range", hint)
+    return channel, (phi, sigma)
 
 
 def known_effects(text: str, option: str) -> list[str]:

@@ -178,6 +178,8 @@ def run_diagnose_all(data: Path | None, db: str | None, model: str = "analytical
              [(e["effect"], e["missing_count"], f"{100 * e['missing_share']:.0f} %",
                "\n".join(f"{p}: {_g(d['p50'])} [{_g(d['p05'])}, {_g(d['p95'])}]" for p, d in e["params"].items()))
               for e in g["effects"]])
+        for w in g.get("warnings", []):
+            say(f"{summary['by']} {g['group']}: {w['description']}", "probable model error", "yellow", console=out)
     return summary
 
 

@@ -5,6 +5,9 @@ from __future__ import annotations
 
 import json
 import math
+import os
+import subprocess
+import sys
 import textwrap
 from pathlib import Path
 
@@ -138,3 +141,49 @@ def test_compute_with_effects_scores_out_of_sample_and_the_error_falls(store):
     assert with_runout["yoke_mean"] < rows["analytical"]["yoke_mean"]
     unknown = invoke("compute", "--effects", "no_such_effect", *store)
     assert unknown.exit_code == 1 and "no_such_effect" in unknown.stderr
+
+
+# Runouts of 14.8-19.9 µm in all 6 gear sets (coefficient of variation 0.11): what a model error looks
+# like to the population check (issue 13, part 4). Seed 84 draws them; graded on the generator's truth.
+STEADY_SEED = 84
+
+
+@pytest.fixture(scope="module")
+def steady_plant(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("cli_steady")
+    generate_plant(out, n_sets=N_SETS, seed=STEADY_SEED, hidden=HIDDEN)
+    return out
+
+
+def test_diagnose_all_text_prints_the_population_warnings_through_the_console_entry_point(steady_plant, tmp_path,
+                                                                                          db_url):
+    sizes = [g["effects"]["pinion_runout"]["e"]
+             for g in json.loads((steady_plant / "truth.json").read_text(encoding="utf-8"))["gear_sets"].values()]
+    assert max(sizes) / min(sizes) < 1.4, sizes                  # the plant is what the test needs
+    data = ingest_copy(steady_plant / "inbox", tmp_path / "data", db_url, nightly=True)
+    done = subprocess.run([sys.executable, "-m", "rackqc.cli", "diagnose", "--all", "--by", "none",
+                           "--data", str(data), "--db", db_url], capture_output=True, text=True,
+                          env=os.environ | {"COLUMNS": "400"}, timeout=600)
+    assert done.returncode == 0, done.stderr
+    lines = [line for line in done.stdout.splitlines() if line.startswith("probable model error")]
+    assert lines and "pinion_runout" in lines[0] and "probably the baseline model" in lines[0], done.stdout
+
+
+def test_sample_data_flags_reach_the_generator_and_a_bad_one_is_one_plain_line(tmp_path):
+    out = tmp_path / "plant"
+    done = subprocess.run([sys.executable, "-m", "rackqc.cli", "sample-data", str(out), "--sets", "2", "--seed", "3",
+                           "--outside", "space_dent", "--model-errors", "position_shift,gain",
+                           "--coloured-noise", "yoke:0.99:0.2"], capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    truth = json.loads((out / "truth.json").read_text(encoding="utf-8"))
+    for g in truth["gear_sets"].values():
+        assert set(g["model_errors"]) == {"position_shift", "gain"} and "space_dent" in g["effects"]
+        drive = next(r for r in g["runs"] if r["test"] == "rack_drive")
+        assert drive["coloured_noise"] == {"yoke_position": {"phi": 0.99, "sigma": 0.2}}
+    for bad, words in ((["--coloured-noise", "yoke:1.5:0.2"], "out of range"),
+                       (["--coloured-noise", "yoke"], "CHANNEL:PHI:SIGMA"),
+                       (["--model-errors", "tilt"], "unknown name(s) tilt"),
+                       (["--outside", "pinion_runout"], "unknown name(s) pinion_runout")):
+        wrong = subprocess.run([sys.executable, "-m", "rackqc.cli", "sample-data", str(tmp_path / "x"), *bad],
+                               capture_output=True, text=True, timeout=600)
+        assert wrong.returncode == 2 and words in wrong.stderr and "Traceback" not in wrong.stderr, wrong.stderr
