@@ -1,6 +1,7 @@
 """The rates of issue 13's harder proof, graded against the generator's truth: docs/diagnosis.md's table.
 
     python tests/diagnose/rates.py [--sets 12] [--seed 1] [--workers 2]
+    python tests/diagnose/rates.py --power [--sets 20] [--seed 1]     # detection rate vs size in σ
 
 Every scenario is a fresh plant (seed from --seed and the scenario), its rack-drive runs read back
 with the real readers and diagnosed against the analytical model on the CMM report each run uses.
@@ -75,13 +76,71 @@ def scenario_row(name: str, plant: dict, sets: int, seed0: int) -> str:
             f"{f'{sum(found)} of {len(found)}' if found else '–'} | {sum(g['floor'] for g in grades)} of {n} |")
 
 
+#: Effect sizes of the power curve, in standard errors of the fit (σ of its amplitude).
+POWER_SIGMAS = (2, 3, 5, 8, 12)
+#: effect -> (its amplitude parameter, a size that is surely found: where σ is read off).
+POWER_EFFECTS = {"pinion_runout": ("e", 5.0), "rack_bow": ("bow", 30.0)}
+
+
+def power_rows(effect: str, sets: int, seed0: int) -> list[str]:
+    """Detection rate of ``effect`` added to clean gear sets at POWER_SIGMAS × σ of its fit.
+
+    σ per gear set: the stderr of the amplitude when the effect is added at a surely-found size (the
+    fit's own, honest: docs/diagnosis.md "Fitting an effect"); then the same gear set with the effect
+    at k·σ, "found" = named missing (with nothing else wrongly concluded)."""
+    from dataclasses import replace
+
+    from rackqc.effects.base import EffectContext
+    from rackqc.effects.builtin import BUILTIN_EFFECTS, for_product
+
+    amplitude, sure = POWER_EFFECTS[effect]
+    seed = zlib.crc32(f"{seed0}:power:{effect}".encode())
+    found = {k: 0 for k in POWER_SIGMAS}
+    sigmas, n = [], 0
+    with tempfile.TemporaryDirectory() as tmp:
+        generate_plant(tmp, sets, seed)
+        for c in read_cases(Path(tmp), seed):
+            term = for_product(BUILTIN_EFFECTS[effect], c.product)
+            prediction = c.prediction()
+            ctx = EffectContext(c.run.kinematics, c.product, c.rack, prediction.channels())
+            params = {p.name: 0.0 for p in term.parameters} | {amplitude: 1.0}
+            unit = term.contribution(ctx, params)
+
+            def run_with(size):
+                measured = dict(c.run.measured)
+                for ch, v in unit.items():
+                    measured[ch] = measured[ch] + size * v
+                return diagnose(replace(c.run, measured=measured), c.product, c.rack, prediction)
+
+            sure_fit = next((x for x in run_with(sure).candidates if x.name == effect), None)
+            sigma = sure_fit.stderr.get(amplitude) if sure_fit is not None else None
+            if not sigma or not np.isfinite(sigma):
+                continue
+            n += 1
+            sigmas.append(sigma)
+            for k in POWER_SIGMAS:
+                found[k] += run_with(k * sigma).missing == (effect,)
+    unit = BUILTIN_EFFECTS[effect].parameters[[p.name for p in BUILTIN_EFFECTS[effect].parameters].index(amplitude)].unit
+    return [f"| {effect} ({amplitude}, σ median {np.median(sigmas):.2g} {unit}) | {n} | "
+            + " | ".join(f"{found[k]} of {n}" for k in POWER_SIGMAS) + " |"]
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sets", type=int, default=12)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--only", default="", help="scenarios whose name contains this")
     ap.add_argument("--workers", type=int, default=2, help="processes, one scenario each (default 2)")
+    ap.add_argument("--power", action="store_true",
+                    help="the power curve instead: detection rate against effect size in σ of the fit")
     args = ap.parse_args(argv)
+    if args.power:
+        print("| effect | gear sets | " + " | ".join(f"{k} σ" for k in POWER_SIGMAS) + " |")
+        print("| --- | --- |" + " --- |" * len(POWER_SIGMAS))
+        with ProcessPoolExecutor(max(1, args.workers)) as pool:
+            for rows in [pool.submit(power_rows, e, args.sets, args.seed) for e in POWER_EFFECTS]:
+                print("\n".join(rows.result()), flush=True)
+        return
     print("| scenario | gear sets | catalogue effect wrongly concluded | its finding | floors within ±20 % |")
     print("| --- | --- | --- | --- | --- |")
     chosen = [(name, plant) for name, plant in SCENARIOS if args.only in name]

@@ -1,0 +1,55 @@
+"""Issue 13, part 7: the rates of docs/diagnosis.md's table as tests, on fresh seeds every session.
+
+A CI run affords a few gear sets per scenario, so each test asserts what that many can show
+soundly: the issue's rate p (≤ 2 % wrongly concluded, ≥ 90 % found) is rejected only when the count
+seen would happen with probability below 0.1 % if the rate were exactly p (a binomial tail). With 8
+gear sets that allows 2 wrong conclusions and 4 misses; the table (50 a row) is the measurement,
+this the guard that a change does not break it. Graded against the generator's truth (rates.grade).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import pytest
+from scipy.stats import binom
+
+from rackqc.pipeline.diagnose import diagnose
+from rackqc.sample_data.plant import generate_plant
+
+sys.path.insert(0, str(Path(__file__).parent))
+from rates import grade  # noqa: E402
+
+N_SETS = 8
+ALPHA = 1e-3
+
+
+def allowed(n: int, rate: float) -> int:
+    """The largest count of n consistent with ``rate`` at the ALPHA level: P(X > k) < ALPHA."""
+    return int(binom.isf(ALPHA, n, rate))
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name, plant", [
+    ("model error: position_shift", {"model_errors": ("position_shift",)}),
+    ("model error: engagement_shape", {"model_errors": ("engagement_shape",)}),
+    ("AR(1) yoke noise φ 0.99, σ 0.2 µm", {"coloured_noise": {"yoke_position": (0.99, 0.2)}}),
+])
+def test_a_wrong_model_or_coloured_noise_concludes_no_catalogue_effect(name, plant, tmp_path, read_plant, seed_for):
+    seed = seed_for("rates", name)
+    generate_plant(tmp_path, N_SETS, seed, **plant)
+    grades = [(c.gear_set, grade(name, plant, c, diagnose(c.run, c.product, c.rack, c.prediction())))
+              for c in read_plant(tmp_path, seed)]
+    n = len(grades)
+    wrong = [s for s, g in grades if g["false"]]
+    assert len(wrong) <= allowed(n, 0.02), f"seed {seed}, {name}: a catalogue effect in {wrong} of {n}"
+    missed = [s for s, g in grades if "found" in g and not g["found"]]
+    assert len(missed) <= allowed(n, 0.10), f"seed {seed}, {name}: the model-form finding missed in {missed}"
+    floors = [s for s, g in grades if not g["floor"]]
+    assert len(floors) <= allowed(n, 0.02), f"seed {seed}, {name}: floors beyond ±20 % of the truth in {floors}"
+
+
+def test_the_binomial_margin_is_what_the_docstring_says():
+    assert allowed(8, 0.02) == 2 and allowed(8, 0.10) == 4
+    assert binom.sf(allowed(8, 0.02), 8, 0.02) < ALPHA <= binom.sf(allowed(8, 0.02) - 1, 8, 0.02)
