@@ -32,11 +32,13 @@ def allowed(n: int, rate: float) -> int:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("name, plant", [
+    ("clean", {}),
     ("model error: position_shift", {"model_errors": ("position_shift",)}),
     ("model error: engagement_shape", {"model_errors": ("engagement_shape",)}),
     ("AR(1) yoke noise φ 0.99, σ 0.2 µm", {"coloured_noise": {"yoke_position": (0.99, 0.2)}}),
 ])
-def test_a_wrong_model_or_coloured_noise_concludes_no_catalogue_effect(name, plant, tmp_path, read_plant, seed_for):
+def test_a_wrong_model_or_coloured_noise_concludes_no_catalogue_effect_and_the_floor_is_the_truths(
+        name, plant, tmp_path, read_plant, seed_for):
     seed = seed_for("rates", name)
     generate_plant(tmp_path, N_SETS, seed, **plant)
     grades = [(c.gear_set, grade(name, plant, c, diagnose(c.run, c.product, c.rack, c.prediction())))
