@@ -120,7 +120,7 @@ def power_rows(effect: str, sets: int, seed0: int) -> list[str]:
             sigmas.append(sigma)
             for k in POWER_SIGMAS:
                 found[k] += run_with(k * sigma).missing == (effect,)
-    unit = BUILTIN_EFFECTS[effect].parameters[[p.name for p in BUILTIN_EFFECTS[effect].parameters].index(amplitude)].unit
+    unit = next(p.unit for p in BUILTIN_EFFECTS[effect].parameters if p.name == amplitude)
     return [f"| {effect} ({amplitude}, σ median {np.median(sigmas):.2g} {unit}) | {n} | "
             + " | ".join(f"{found[k]} of {n}" for k in POWER_SIGMAS) + " |"]
 

@@ -92,6 +92,15 @@ def test_diagnose_json_names_the_hidden_runout(store, plant):
         assert "stored by the compute stage" in result.stderr
         found.append(report["missing"][:1] == ["pinion_runout"])
     assert sum(found) > len(found) / 2, found
+    # --compare: the multibody prediction too, its difference a model-form term. This bench follows the
+    # analytical model, so the term is not wanted and the answer and the contract stay what they were.
+    first = serials(plant)[found.index(True)]
+    compared = invoke("diagnose", "--serial", first, "--compare", "multibody", "--json", *store)
+    assert compared.exit_code == 0, compared.output
+    report = json.loads(compared.stdout)
+    assert set(report) == CONTRACT_KEYS and report["model"] == "analytical"
+    assert report["missing"][:1] == ["pinion_runout"]
+    assert not [u for u in report["unexplained"] if "multibody prediction's difference" in u["description"]]
 
 
 def test_diagnose_readable_summary_and_unknown_serial(store, plant):

@@ -7,12 +7,13 @@ cancels everything locked to the rack or the pinion (the CMM's per-space error, 
 patterns) and, after a constant and a line (friction, a linear drift) are removed, holds twice the
 white noise and the two strokes' coloured noise. Its variogram γ(τ) = ½·mean((d_{k+τ} − d_k)²) at
 lags τ = 5 … 1000 samples is W + 2σ_c²(1 − φ^τ) (W the white part, the interpolation of the other
-stroke included; 2σ_c²: the two strokes' noise); W, σ_c² ≥ 0 by least squares for each φ of a grid (1 − φ from 0.3 down to the
-slowest the run can show, :data:`SLOWEST`), the best φ kept. A variogram does not see anything that
-lowers the autocovariance by the same amount at every lag: the line removed (it takes a large part
-of the slowest noise) and the strokes' cancellation near the turning point. The autocovariance at
-lags 5 and 50, used before, read σ_c 0.18-0.26 µm for a true 0.4 µm at φ 0.999, φ 0.992-0.997, and
-let a catalogue effect be concluded on 2 of 10 such clean gear sets (docs/diagnosis.md).
+stroke included; 2σ_c²: the two strokes' noise); W, σ_c² ≥ 0 by least squares for each φ of a grid
+(1 − φ from 0.3 down to the slowest the run can show, :data:`SLOWEST`), the best φ kept. A variogram
+does not see anything that lowers the autocovariance by the same amount at every lag: the line
+removed (it takes a large part of the slowest noise) and the strokes' cancellation near the turning
+point. The autocovariance at lags 5 and 50, used before, read σ_c 0.18-0.26 µm for a true 0.4 µm at
+φ 0.999, φ 0.992-0.997, and let a catalogue effect be concluded on 2 of 10 such clean gear sets; now
+σ_c reads 0.19-0.44 µm there (p10-p90) and 6 of 50 still conclude one (docs/diagnosis.md).
 
 An effect's χ² gain was weighed under white noise. Under white plus AR(1) noise the variance of
 its fitted amplitude grows by

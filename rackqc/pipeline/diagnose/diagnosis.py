@@ -26,8 +26,14 @@ from rackqc.physics.prediction import Prediction
 from rackqc.pipeline.diagnose.candidates import EffectSpec, resolve_effects
 from rackqc.pipeline.diagnose.cmm import expected_space_sigma
 from rackqc.pipeline.diagnose.coloured import ColouredNoise, estimate_coloured
-from rackqc.pipeline.diagnose.consistency import (BLOCK_PITCHES, drop_inconsistent, drop_noise_explained,
-                                                  drop_unpredictive, position_folds, revolution_segments)
+from rackqc.pipeline.diagnose.consistency import (
+    BLOCK_PITCHES,
+    drop_inconsistent,
+    drop_noise_explained,
+    drop_unpredictive,
+    position_folds,
+    revolution_segments,
+)
 from rackqc.pipeline.diagnose.fit import model_residuals
 from rackqc.pipeline.diagnose.floor import Floor, refine_floor
 from rackqc.pipeline.diagnose.model_form import CHANNELS as MODEL_FORM_CHANNELS
