@@ -22,12 +22,27 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path[:0] = [str(Path(__file__).parent), str(Path(__file__).parent.parent)]   # conftest, diagnoseplant
-from conftest import _amplitude_errors, read_cases  # noqa: E402
+from rackqc.pipeline.diagnose import diagnose
+from rackqc.sample_data.hidden import OUTSIDE_CHANNEL
+from rackqc.sample_data.plant import generate_plant
 
-from rackqc.pipeline.diagnose import diagnose  # noqa: E402
-from rackqc.sample_data.hidden import OUTSIDE_CHANNEL  # noqa: E402
-from rackqc.sample_data.plant import generate_plant  # noqa: E402
+
+def _proof():
+    """tests/diagnose/conftest.py (read_cases, _amplitude_errors), loaded under a name of its own when
+    first needed: as the module ``conftest`` it would hide tests/conftest.py, which diagnoseplant and
+    pytest expect under that name (test_rates.py imports this file inside a pytest session)."""
+    if "rackqc_diagnose_proof" not in sys.modules:
+        import importlib.util
+
+        sys.path[:0] = [p for p in (str(Path(__file__).parent.parent),) if p not in sys.path]   # diagnoseplant
+        spec = importlib.util.spec_from_file_location("rackqc_diagnose_proof", Path(__file__).parent / "conftest.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["rackqc_diagnose_proof"] = module
+        spec.loader.exec_module(module)
+    return sys.modules["rackqc_diagnose_proof"]
+
+
+
 
 SCENARIOS = (
     [("clean", {})]
@@ -53,7 +68,7 @@ def grade(name: str, plant: dict, case, d) -> dict:
         cand = next((c for c in d.candidates if c.name == catalogue[0] and c.selected), None)
         true = case.truth["effects"].get(catalogue[0], {})
         out["found"] = exact and cand is not None and all(err <= allowed for _, err, allowed in
-                                                          _amplitude_errors(cand, true, 0.10))
+                                                          _proof()._amplitude_errors(cand, true, 0.10))
     floors = []
     for c in d.channels:
         if c.channel in ("yoke_position", "rack_roll"):
@@ -69,7 +84,7 @@ def scenario_row(name: str, plant: dict, sets: int, seed0: int) -> str:
     with tempfile.TemporaryDirectory() as tmp:
         generate_plant(tmp, sets, seed, **plant)
         grades = [grade(name, plant, c, diagnose(c.run, c.product, c.rack, c.prediction()))
-                  for c in read_cases(Path(tmp), seed)]
+                  for c in _proof().read_cases(Path(tmp), seed)]
     n = len(grades)
     found = [g["found"] for g in grades if "found" in g]
     return (f"| {name} | {n} | {sum(g['false'] for g in grades)} | "
@@ -99,7 +114,7 @@ def power_rows(effect: str, sets: int, seed0: int) -> list[str]:
     sigmas, n = [], 0
     with tempfile.TemporaryDirectory() as tmp:
         generate_plant(tmp, sets, seed)
-        for c in read_cases(Path(tmp), seed):
+        for c in _proof().read_cases(Path(tmp), seed):
             term = for_product(BUILTIN_EFFECTS[effect], c.product)
             prediction = c.prediction()
             ctx = EffectContext(c.run.kinematics, c.product, c.rack, prediction.channels())

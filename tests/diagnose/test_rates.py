@@ -9,7 +9,7 @@ this the guard that a change does not break it. Graded against the generator's t
 
 from __future__ import annotations
 
-import sys
+import importlib.util
 from pathlib import Path
 
 import pytest
@@ -18,8 +18,17 @@ from scipy.stats import binom
 from rackqc.pipeline.diagnose import diagnose
 from rackqc.sample_data.plant import generate_plant
 
-sys.path.insert(0, str(Path(__file__).parent))
-from rates import grade  # noqa: E402
+
+def _rates_script():
+    """tests/diagnose/rates.py as a module, without putting its folder on sys.path (where its
+    conftest.py would then answer ``import conftest`` for tests/conftest.py)."""
+    spec = importlib.util.spec_from_file_location("rackqc_rates_script", Path(__file__).parent / "rates.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+grade = _rates_script().grade
 
 N_SETS = 8
 ALPHA = 1e-3

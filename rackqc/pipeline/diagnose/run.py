@@ -44,7 +44,7 @@ from rackqc.pipeline.diagnose.rundata import RunData, measured_channels, stored_
 from rackqc.pipeline.parallel import executor, worker_count
 
 #: Part of every input hash: a change of the method or of this stage's rows makes everything due again.
-RULES_VERSION = "diagnosis-2"
+RULES_VERSION = "diagnosis-3"
 #: The run diagnosed: the rack drive has both strokes and every pinion angle (docs/diagnosis.md).
 TEST = BenchTest.RACK_DRIVE.value
 #: Gear sets from which ``workers=None`` starts a process pool: a worker's start and imports
