@@ -189,7 +189,9 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     segments = revolution_segments(run_data.kinematics.rack_position_mm, product.travel_per_rev_mm)
     selection = drop_inconsistent(problem, selection, segments, lambda name: pinion_locked(problem, name))
     coloured = coloured_noise(problem, model_residuals(problem, selection.final), run_data.kinematics)
-    selection = drop_noise_explained(problem, selection, coloured, threshold, lambda name: True)
+    # Catalogue effects only: a model-form finding is reported, not concluded, and the stroke difference
+    # also reads a slow direction-dependent model error (a roll gain) as slow noise, which dropped it.
+    selection = drop_noise_explained(problem, selection, coloured, threshold, lambda name: not is_model_form(name))
     remaining = model_residuals(problem, selection.final)
     expected = expected_space_sigma(product, rack, cmm_uncertainty)
     floors = refine_floor(problem, selection.final, remaining, run_data.kinematics, product, threshold,
