@@ -104,15 +104,15 @@ def run_effects_list(plugins: list[Path] | None = None) -> list[dict]:
 
 
 def run_diagnose(serial: str, data: Path | None, db: str | None, model: str = "analytical", as_json: bool = False,
-                 plugins: list[Path] | None = None, recompute: bool = False) -> dict:
+                 plugins: list[Path] | None = None, compare: str | None = None, recompute: bool = False) -> dict:
     """``rackqc diagnose --serial``: the diagnosis of the gear set's latest rack-drive run, the one
-    the nightly stage stored if it is current (unless ``plugins`` or ``recompute``); --json prints
-    exactly :func:`rackqc.read.explain.contract` on stdout. Raises NotInStore."""
+    the nightly stage stored if it is current (unless ``plugins``, ``compare`` or ``recompute``);
+    --json prints exactly :func:`rackqc.read.explain.contract` on stdout. Raises NotInStore."""
     from rackqc.read.explain import contract, diagnose_serial, open_read_only
 
     store = open_read_only(data, db)
     try:
-        result = diagnose_serial(store, serial, model, plugins, recompute)
+        result = diagnose_serial(store, serial, model, plugins, compare, recompute)
     finally:
         store.engine.dispose()
     report = contract(result.report)
@@ -183,6 +183,8 @@ def run_diagnose_all(data: Path | None, db: str | None, model: str = "analytical
              [(e["effect"], e["missing_count"], f"{100 * e['missing_share']:.0f} %",
                "\n".join(f"{p}: {_g(d['p50'])} [{_g(d['p05'])}, {_g(d['p95'])}]" for p, d in e["params"].items()))
               for e in g["effects"]])
+        for w in g.get("warnings", []):
+            say(f"{summary['by']} {g['group']}: {w['description']}", "probable model error", "yellow", console=out)
     return summary
 
 

@@ -1,6 +1,7 @@
 """The rates of issue 13's harder proof, graded against the generator's truth: docs/diagnosis.md's table.
 
-    python tests/diagnose/rates.py [--sets 12] [--seed 1]
+    python tests/diagnose/rates.py [--sets 12] [--seed 1] [--workers 2]
+    python tests/diagnose/rates.py --power [--sets 20] [--seed 1]     # detection rate vs size in σ
 
 Every scenario is a fresh plant (seed from --seed and the scenario), its rack-drive runs read back
 with the real readers and diagnosed against the analytical model on the CMM report each run uses.
@@ -16,16 +17,32 @@ import argparse
 import sys
 import tempfile
 import zlib
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).parent))
-from conftest import _amplitude_errors, read_cases  # noqa: E402
+from rackqc.pipeline.diagnose import diagnose
+from rackqc.sample_data.hidden import OUTSIDE_CHANNEL
+from rackqc.sample_data.plant import generate_plant
 
-from rackqc.pipeline.diagnose import diagnose  # noqa: E402
-from rackqc.sample_data.hidden import OUTSIDE_CHANNEL  # noqa: E402
-from rackqc.sample_data.plant import generate_plant  # noqa: E402
+
+def _proof():
+    """tests/diagnose/conftest.py (read_cases, _amplitude_errors), loaded under a name of its own when
+    first needed: as the module ``conftest`` it would hide tests/conftest.py, which diagnoseplant and
+    pytest expect under that name (test_rates.py imports this file inside a pytest session)."""
+    if "rackqc_diagnose_proof" not in sys.modules:
+        import importlib.util
+
+        sys.path[:0] = [p for p in (str(Path(__file__).parent.parent),) if p not in sys.path]   # diagnoseplant
+        spec = importlib.util.spec_from_file_location("rackqc_diagnose_proof", Path(__file__).parent / "conftest.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules["rackqc_diagnose_proof"] = module
+        spec.loader.exec_module(module)
+    return sys.modules["rackqc_diagnose_proof"]
+
+
+
 
 SCENARIOS = (
     [("clean", {})]
@@ -51,7 +68,7 @@ def grade(name: str, plant: dict, case, d) -> dict:
         cand = next((c for c in d.candidates if c.name == catalogue[0] and c.selected), None)
         true = case.truth["effects"].get(catalogue[0], {})
         out["found"] = exact and cand is not None and all(err <= allowed for _, err, allowed in
-                                                          _amplitude_errors(cand, true, 0.10))
+                                                          _proof()._amplitude_errors(cand, true, 0.10))
     floors = []
     for c in d.channels:
         if c.channel in ("yoke_position", "rack_roll"):
@@ -61,27 +78,91 @@ def grade(name: str, plant: dict, case, d) -> dict:
     return out
 
 
+def scenario_row(name: str, plant: dict, sets: int, seed0: int) -> str:
+    """One table row: a fresh plant of ``sets`` gear sets for the scenario, diagnosed and graded."""
+    seed = zlib.crc32(f"{seed0}:{name}".encode())
+    with tempfile.TemporaryDirectory() as tmp:
+        generate_plant(tmp, sets, seed, **plant)
+        grades = [grade(name, plant, c, diagnose(c.run, c.product, c.rack, c.prediction()))
+                  for c in _proof().read_cases(Path(tmp), seed)]
+    n = len(grades)
+    found = [g["found"] for g in grades if "found" in g]
+    return (f"| {name} | {n} | {sum(g['false'] for g in grades)} | "
+            f"{f'{sum(found)} of {len(found)}' if found else '–'} | {sum(g['floor'] for g in grades)} of {n} |")
+
+
+#: Effect sizes of the power curve, in standard errors of the fit (σ of its amplitude).
+POWER_SIGMAS = (2, 3, 5, 8, 12)
+#: effect -> (its amplitude parameter, a size that is surely found: where σ is read off).
+POWER_EFFECTS = {"pinion_runout": ("e", 5.0), "rack_bow": ("bow", 30.0)}
+
+
+def power_rows(effect: str, sets: int, seed0: int) -> list[str]:
+    """Detection rate of ``effect`` added to clean gear sets at POWER_SIGMAS × σ of its fit.
+
+    σ per gear set: the stderr of the amplitude when the effect is added at a surely-found size (the
+    fit's own, honest: docs/diagnosis.md "Fitting an effect"); then the same gear set with the effect
+    at k·σ, "found" = named missing (with nothing else wrongly concluded)."""
+    from dataclasses import replace
+
+    from rackqc.effects.base import EffectContext
+    from rackqc.effects.builtin import BUILTIN_EFFECTS, for_product
+
+    amplitude, sure = POWER_EFFECTS[effect]
+    seed = zlib.crc32(f"{seed0}:power:{effect}".encode())
+    found = {k: 0 for k in POWER_SIGMAS}
+    sigmas, n = [], 0
+    with tempfile.TemporaryDirectory() as tmp:
+        generate_plant(tmp, sets, seed)
+        for c in _proof().read_cases(Path(tmp), seed):
+            term = for_product(BUILTIN_EFFECTS[effect], c.product)
+            prediction = c.prediction()
+            ctx = EffectContext(c.run.kinematics, c.product, c.rack, prediction.channels())
+            params = {p.name: 0.0 for p in term.parameters} | {amplitude: 1.0}
+            unit = term.contribution(ctx, params)
+
+            def run_with(size):
+                measured = dict(c.run.measured)
+                for ch, v in unit.items():
+                    measured[ch] = measured[ch] + size * v
+                return diagnose(replace(c.run, measured=measured), c.product, c.rack, prediction)
+
+            sure_fit = next((x for x in run_with(sure).candidates if x.name == effect), None)
+            sigma = sure_fit.stderr.get(amplitude) if sure_fit is not None else None
+            if not sigma or not np.isfinite(sigma):
+                continue
+            n += 1
+            sigmas.append(sigma)
+            for k in POWER_SIGMAS:
+                found[k] += run_with(k * sigma).missing == (effect,)
+    unit = next(p.unit for p in BUILTIN_EFFECTS[effect].parameters if p.name == amplitude)
+    return [f"| {effect} ({amplitude}, σ median {np.median(sigmas):.2g} {unit}) | {n} | "
+            + " | ".join(f"{found[k]} of {n}" for k in POWER_SIGMAS) + " |"]
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sets", type=int, default=12)
     ap.add_argument("--seed", type=int, default=1)
     ap.add_argument("--only", default="", help="scenarios whose name contains this")
+    ap.add_argument("--workers", type=int, default=2, help="processes, one scenario each (default 2)")
+    ap.add_argument("--power", action="store_true",
+                    help="the power curve instead: detection rate against effect size in σ of the fit")
     args = ap.parse_args(argv)
+    if args.power:
+        print("| effect | gear sets | " + " | ".join(f"{k} σ" for k in POWER_SIGMAS) + " |")
+        print("| --- | --- |" + " --- |" * len(POWER_SIGMAS))
+        with ProcessPoolExecutor(max(1, args.workers)) as pool:
+            for rows in [pool.submit(power_rows, e, args.sets, args.seed) for e in POWER_EFFECTS]:
+                print("\n".join(rows.result()), flush=True)
+        return
     print("| scenario | gear sets | catalogue effect wrongly concluded | its finding | floors within ±20 % |")
     print("| --- | --- | --- | --- | --- |")
-    for name, plant in SCENARIOS:
-        if args.only not in name:
-            continue
-        seed = zlib.crc32(f"{args.seed}:{name}".encode())
-        with tempfile.TemporaryDirectory() as tmp:
-            generate_plant(tmp, args.sets, seed, **plant)
-            grades = [grade(name, plant, c, diagnose(c.run, c.product, c.rack, c.prediction()))
-                      for c in read_cases(Path(tmp), seed)]
-        n = len(grades)
-        found = [g["found"] for g in grades if "found" in g]
-        print(f"| {name} | {n} | {sum(g['false'] for g in grades)} | "
-              f"{f'{sum(found)} of {len(found)}' if found else '–'} | {sum(g['floor'] for g in grades)} of {n} |",
-              flush=True)
+    chosen = [(name, plant) for name, plant in SCENARIOS if args.only in name]
+    with ProcessPoolExecutor(max(1, args.workers)) as pool:
+        rows = [pool.submit(scenario_row, name, plant, args.sets, args.seed) for name, plant in chosen]
+        for row in rows:
+            print(row.result(), flush=True)
 
 
 if __name__ == "__main__":

@@ -10,8 +10,8 @@ from __future__ import annotations
 import json
 import math
 import os
-from dataclasses import asdict, dataclass, field
-from typing import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from typing import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 from threadpoolctl import threadpool_limits
@@ -20,15 +20,24 @@ from rackqc.domain.channels import SHORT_NAMES, channel
 from rackqc.domain.kinematics import Kinematics, mesh_phase
 from rackqc.domain.product import Product
 from rackqc.effects.base import EffectContext
+from rackqc.effects.pinion_locked import PinionLockedEffect
 from rackqc.physics.geometry import RackGeometry
 from rackqc.physics.prediction import Prediction
 from rackqc.pipeline.diagnose.candidates import EffectSpec, resolve_effects
 from rackqc.pipeline.diagnose.cmm import expected_space_sigma
 from rackqc.pipeline.diagnose.coloured import ColouredNoise, estimate_coloured
-from rackqc.pipeline.diagnose.consistency import BLOCK_PITCHES, drop_noise_explained, drop_unpredictive, position_folds
+from rackqc.pipeline.diagnose.consistency import (
+    BLOCK_PITCHES,
+    drop_inconsistent,
+    drop_noise_explained,
+    drop_unpredictive,
+    position_folds,
+    revolution_segments,
+)
 from rackqc.pipeline.diagnose.fit import model_residuals
 from rackqc.pipeline.diagnose.floor import Floor, refine_floor
-from rackqc.pipeline.diagnose.model_form import describe, is_model_form, model_form_terms
+from rackqc.pipeline.diagnose.model_form import CHANNELS as MODEL_FORM_CHANNELS
+from rackqc.pipeline.diagnose.model_form import describe, is_model_form, model_form_terms, shifted_along_stroke
 from rackqc.pipeline.diagnose.problem import Problem, build_problem
 from rackqc.pipeline.diagnose.residuals import raw_residuals, remove_offset, rms
 from rackqc.pipeline.diagnose.rundata import UNITS, RunData
@@ -130,7 +139,9 @@ def diagnose(run_data: RunData, product: Product, rack: RackGeometry,
              effects: Iterable[EffectSpec] | None = None, *, model: str = "analytical",
              threshold: float = DELTA_BIC_THRESHOLD,
              plugins: Sequence[str | os.PathLike] | None = None,
-             cmm_uncertainty: Mapping[str, float] | None = None) -> Diagnosis:
+             cmm_uncertainty: Mapping[str, float] | None = None,
+             other_prediction: Prediction | Mapping[str, np.ndarray] | None = None,
+             other_model: str = "multibody") -> Diagnosis:
     """Diagnose one run against candidate effects (default: every registered effect).
 
     run_data: from :func:`~rackqc.pipeline.diagnose.rundata.from_bench_run`.
@@ -141,25 +152,46 @@ def diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     cmm_uncertainty: U (k = 2) per characteristic kind of the CMM that measured ``rack``
     (:meth:`rackqc.config.Settings.cmm_uncertainty`; default :data:`rackqc.config.CMM_UNCERTAINTY`).
 
+    other_prediction: another model's prediction of the same samples (``other_model``, e.g. the multibody
+    one beside an analytical baseline): their difference then competes as a model-form term.
+
     Runs on one BLAS thread, wherever it is called: a fit's last digits follow the thread count, so
     the stored diagnosis (a pool's worker or the stage's own process), ``rackqc diagnose`` and the
     pages give the same numbers for the same run.
     """
     with threadpool_limits(1):
+        other = None if other_prediction is None else (other_model, _channels(other_prediction))
         return _diagnose(run_data, product, rack, baseline_prediction, effects, model, threshold, plugins,
-                         cmm_uncertainty)
+                         cmm_uncertainty, other)
 
 
 def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
               baseline_prediction: Prediction | Mapping[str, np.ndarray], effects: Iterable[EffectSpec] | None,
               model: str, threshold: float, plugins: Sequence[str | os.PathLike] | None,
-              cmm_uncertainty: Mapping[str, float] | None) -> Diagnosis:
-    problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True)
+              cmm_uncertainty: Mapping[str, float] | None,
+              other: tuple[str, Mapping[str, np.ndarray]] | None = None) -> Diagnosis:
+    problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True, other=other)
     selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
+    shift = frame_shift(selection)
+    shift_findings: tuple[Structure, ...] = ()
+    if shift is not None:
+        # The bench's position frame is off the CMM's: the rack's per-space scatter reaches the bench at
+        # the shifted positions too, so the whole diagnosis is made again in the CMM's frame (a noise model
+        # left in the bench's frame holds a per-space slope pattern a pinion pattern half follows).
+        shift_findings = model_form_findings(problem, selection, lambda name: _kind(name) == "position_shift")
+        moved, baseline_prediction = in_cmm_frame(run_data, _channels(baseline_prediction), shift)
+        other = None if other is None else (other[0], in_cmm_frame(run_data, other[1], shift)[1])
+        run_data = moved
+        problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True, other=other)
+        selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
     folds = position_folds(run_data.kinematics.rack_position_mm, BLOCK_PITCHES * product.transverse_pitch_mm)
     selection = drop_unpredictive(problem, selection, folds, lambda name: not is_model_form(name))
+    segments = revolution_segments(run_data.kinematics.rack_position_mm, product.travel_per_rev_mm)
+    selection = drop_inconsistent(problem, selection, segments, lambda name: pinion_locked(problem, name))
     coloured = coloured_noise(problem, model_residuals(problem, selection.final), run_data.kinematics)
-    selection = drop_noise_explained(problem, selection, coloured, threshold, lambda name: True)
+    # Catalogue effects only: a model-form finding is reported, not concluded, and the stroke difference
+    # also reads a slow direction-dependent model error (a roll gain) as slow noise, which dropped it.
+    selection = drop_noise_explained(problem, selection, coloured, threshold, lambda name: not is_model_form(name))
     remaining = model_residuals(problem, selection.final)
     expected = expected_space_sigma(product, rack, cmm_uncertainty)
     floors = refine_floor(problem, selection.final, remaining, run_data.kinematics, product, threshold,
@@ -167,7 +199,8 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     channels = channel_reports(problem, remaining, floors)
     unexplained = unexplained_structure(problem, selection, remaining, floors, run_data.kinematics, product, rack)
     missing = tuple(c.name for c in selection.candidates if c.selected and c.plausible and not is_model_form(c.name))
-    unexplained = tuple(sorted(model_form_findings(problem, selection) + unexplained, key=_report_order))
+    unexplained = tuple(sorted(shift_findings + model_form_findings(problem, selection) + unexplained,
+                               key=_report_order))
     kin = run_data.kinematics
     phase = mesh_phase(kin.pinion_angle_deg, kin.rack_position_mm, rack.position_mm, product.pinion.teeth)
     note = "" if problem.channels else (
@@ -181,14 +214,16 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
 def prepare(run_data: RunData, product: Product, rack: RackGeometry,
             baseline_prediction: Prediction | Mapping[str, np.ndarray],
             effects: Iterable[EffectSpec] | None = None,
-            plugins: Sequence[str | os.PathLike] | None = None, model_form: bool = False) -> Problem:
+            plugins: Sequence[str | os.PathLike] | None = None, model_form: bool = False,
+            other: tuple[str, Mapping[str, np.ndarray]] | None = None) -> Problem:
     """The run's diagnosis problem: residual channels, their noise models, candidate terms
-    (with ``model_form``, also the generic terms of :mod:`~rackqc.pipeline.diagnose.model_form`)."""
+    (with ``model_form``, also the generic terms of :mod:`~rackqc.pipeline.diagnose.model_form`;
+    ``other``: (model name, its prediction) for the difference of the two as such a term)."""
     predicted = _channels(baseline_prediction)
     ctx = EffectContext(run_data.kinematics, product, rack, predicted)
     candidates = resolve_effects(effects, product, plugins)
     if model_form:
-        candidates += model_form_terms(predicted)
+        candidates += model_form_terms(predicted, other[1] if other else None, other[0] if other else "")
     return build_problem(raw_residuals(run_data, predicted), ctx, candidates)
 
 
@@ -261,16 +296,51 @@ def model_form_handicap(name: str) -> float:
     return MODEL_FORM_HANDICAP if is_model_form(name) else 0.0
 
 
-def model_form_findings(problem: Problem, selection: Selection) -> tuple[Structure, ...]:
-    """The selected model-form terms, in words, under ``unexplained`` (domain ``model_form``)."""
+def model_form_findings(problem: Problem, selection: Selection,
+                        which: Callable[[str], bool] = lambda name: True) -> tuple[Structure, ...]:
+    """The selected model-form terms (those ``which`` names), in words, under ``unexplained``
+    (domain ``model_form``)."""
     out = []
     for c in selection.candidates:
-        if c.selected and c.plausible and is_model_form(c.name):
+        if c.selected and c.plausible and is_model_form(c.name) and which(c.name):
             term = problem.terms[c.name].effect
             out.append(Structure(term.channel, "model_form", describe(term, c.params, c.explained_fraction),
                                  c.explained_fraction, {"term": term.kind, "params": dict(c.params),
                                                         "stderr": dict(c.stderr), "criterion": c.criterion}))
     return tuple(out)
+
+
+def pinion_locked(problem: Problem, name: str) -> bool:
+    """Whether the term is a pinion-locked effect (it must repeat every revolution)."""
+    return isinstance(problem.terms[name].effect, PinionLockedEffect)
+
+
+def _kind(name: str) -> str:
+    return name.split(":")[1] if is_model_form(name) else ""
+
+
+def frame_shift(selection: Selection) -> float | None:
+    """δ (mm) of the selected ``position_shift`` model-form terms, their inverse-variance mean over the
+    channels that have one (None: no shift selected)."""
+    shifts = [(c.params["delta"], c.stderr.get("delta", float("nan"))) for c in selection.candidates
+              if c.selected and c.plausible and _kind(c.name) == "position_shift"]
+    if not shifts:
+        return None
+    weights = [1.0 / e ** 2 if np.isfinite(e) and e > 0 else 1.0 for _, e in shifts]
+    return float(np.average([d for d, _ in shifts], weights=weights))
+
+
+def in_cmm_frame(run_data: RunData, predicted: Mapping[str, np.ndarray],
+                 shift_mm: float) -> tuple[RunData, dict[str, np.ndarray]]:
+    """The run with its rack positions moved by ``shift_mm`` into the CMM report's frame, and the baseline
+    of the model-form channels (yoke travel, roll) read there: what the model would have predicted with
+    the frames aligned. The other channels' predictions are left as they are."""
+    kin = run_data.kinematics
+    s, direction = np.asarray(kin.rack_position_mm, float), np.asarray(kin.direction)
+    moved = replace(kin, rack_position_mm=s + shift_mm)
+    baseline = dict(predicted) | {ch: shifted_along_stroke(np.asarray(predicted[ch], float), s, direction, shift_mm)
+                                  for ch in MODEL_FORM_CHANNELS if ch in predicted}
+    return replace(run_data, kinematics=moved), baseline
 
 
 def excess_structure(name: str, floor: Floor, remaining: np.ndarray) -> Structure:

@@ -13,7 +13,7 @@ import hashlib
 import json
 
 #: Part of every input hash: a change of the method or of the stage's rows makes everything due again.
-RULES_VERSION = "diagnosis-2"
+RULES_VERSION = "diagnosis-3"
 
 
 def effects_fingerprint() -> list[str]:

@@ -14,7 +14,7 @@ term                          contribution                                 says
 ``gain``                      g · b                                        a gain on the prediction
 ``gain_along_stroke``         g · (s/s_half) · (b − b̄)                     a gain varying along the stroke
 ``gain_in_time``              g · (2t/T − 1) · (b − b̄)                     a gain varying in time
-``position_shift``            δ · b'                                       the CMM's and the bench's
+``position_shift``            b(s + δ) − b(s), along each stroke           the CMM's and the bench's
                                                                            position frames differ by δ mm
 ``engagement_shape``          (a·u(1−u)(2u−1) + c·u(1−u)) · b' · Δ         neighbouring spaces share the
                                                                            load in another shape than
@@ -23,9 +23,12 @@ term                          contribution                                 says
 
 (b − b̄: the file's zero is a nuisance offset, and a gain times a constant would be a drift or a
 shape of its own.) The smoothstep blend 3u² − 2u³ of neighbouring values differs from the linear
-one by u(1−u)(2u−1)·Δv, Δv = b'·Δ: ``engagement_shape`` with a = 1. The difference of the
-analytical and the multibody prediction is not a term here: it costs a multibody run (~1 s),
-three times the diagnosis' budget.
+one by u(1−u)(2u−1)·Δv, Δv = b'·Δ: ``engagement_shape`` with a = 1.
+
+When another model's prediction of the same run is given (the multibody one beside the analytical
+baseline), ``model_difference`` g · (b_other − b) competes as well (:class:`ModelDifference`): g ≈ 1
+says the bench follows the other model. The diagnosis never runs a model for it: the caller passes
+the prediction it has (a multibody run costs ~1 s, three times the diagnosis' budget).
 """
 
 from __future__ import annotations
@@ -64,6 +67,10 @@ class ModelForm(Effect):
 
     def contribution(self, ctx: EffectContext, params: Mapping[str, float]) -> dict[str, np.ndarray]:
         b = np.asarray(ctx.baseline[self.channel], float)
+        if self.kind == "position_shift":
+            kin = ctx.kinematics
+            return {self.channel: shifted_along_stroke(b, np.asarray(kin.rack_position_mm, float),
+                                                       np.asarray(kin.direction), params["delta"]) - b}
         return {self.channel: _regressors(self.kind, ctx, b) @ np.array([params[p.name] for p in self.parameters])}
 
 
@@ -81,14 +88,39 @@ def _regressors(kind: str, ctx: EffectContext, b: np.ndarray) -> np.ndarray:
         span = max(float(t[-1] - t[0]), 1e-9)
         return ((2 * (t - t[0]) / span - 1.0) * centred)[:, None]
     slope = slope_along_stroke(b, s, np.asarray(kin.direction))
-    if kind == "position_shift":
-        return slope[:, None]
     pos = np.asarray(ctx.rack.position_mm, float)
     j = np.clip(np.searchsorted(pos, s, side="right") - 1, 0, len(pos) - 2)
     width = pos[j + 1] - pos[j]
     u = np.clip((s - pos[j]) / width, 0.0, 1.0)
     dv = slope * width
     return np.column_stack([u * (1 - u) * (2 * u - 1) * dv, u * (1 - u) * dv])
+
+
+def shifted_along_stroke(values: np.ndarray, s: np.ndarray, direction: np.ndarray, delta_mm: float) -> np.ndarray:
+    """``values`` read at rack position s + δ within each stroke: the prediction of a bench whose position
+    frame is δ mm off the CMM's. Interpolated between the run's own samples (the model's prediction is
+    piecewise linear between tooth spaces, seed §5.1, and sampled far finer than a space), extended by
+    the end slope beyond a stroke's ends; values that are not finite stay as they are.
+
+    Exact, not the first-order δ·b': b' jumps at every space, so δ·b' leaves a kink of
+    δ·Δb' at each of them, which a per-tooth pinion pattern half follows (a 0.3-0.6 mm shift then made
+    ``pinion_pitch``/``pinion_helix`` in 3 of 10 clean gear sets, docs/diagnosis.md)."""
+    out = np.array(values, float)
+    edges = np.flatnonzero(np.diff(direction) != 0) + 1
+    for part in np.split(np.arange(len(values)), edges):
+        ok = part[np.isfinite(out[part])]
+        if len(ok) < 2 or np.ptp(s[ok]) <= 0:
+            continue
+        order = ok[np.argsort(s[ok])]
+        x, y = s[order], out[order]
+        target = s[part] + delta_mm
+        inside = np.interp(target, x, y)
+        low_slope = (y[1] - y[0]) / max(x[1] - x[0], 1e-12)
+        high_slope = (y[-1] - y[-2]) / max(x[-1] - x[-2], 1e-12)
+        inside = np.where(target < x[0], y[0] + (target - x[0]) * low_slope, inside)
+        inside = np.where(target > x[-1], y[-1] + (target - x[-1]) * high_slope, inside)
+        out[part] = np.where(np.isfinite(out[part]), inside, out[part])
+    return out
 
 
 def slope_along_stroke(values: np.ndarray, s: np.ndarray, direction: np.ndarray) -> np.ndarray:
@@ -102,9 +134,37 @@ def slope_along_stroke(values: np.ndarray, s: np.ndarray, direction: np.ndarray)
     return np.where(np.isfinite(out), out, 0.0)
 
 
-def model_form_terms(channels) -> list[ModelForm]:
-    """Every model-form term for the channels of ``channels`` it is built for."""
-    return [ModelForm(kind, ch) for ch in CHANNELS if ch in channels for kind in KINDS]
+class ModelDifference(ModelForm):
+    """The difference between another model's prediction and the baseline's, as a term: g · (b_other − b).
+
+    g = 1: the bench follows the other model (the multibody one's load sharing and contact spikes,
+    issue 15); 0 < g < 1: partly. Built only when both predictions of the run are at hand."""
+
+    PARAMETERS = (Parameter("g", "1", 0.0, -3.0, 3.0, amplitude=True,
+                            doc="share of the other model's difference from the baseline"),)
+
+    def __init__(self, channel: str, difference: np.ndarray, other_model: str):
+        self.kind, self.channel, self.other_model = "model_difference", channel, other_model
+        self.difference = np.where(np.isfinite(difference), difference, 0.0)
+        label = channel_of(channel).label
+        self.name = f"{PREFIX}model_difference:{channel_of(channel).short}"
+        self.physics = f"model form: the {other_model} prediction's difference from the baseline's {label}"
+        self.channels = (channel,)
+        self.parameters = self.PARAMETERS
+
+    def contribution(self, ctx: EffectContext, params: Mapping[str, float]) -> dict[str, np.ndarray]:
+        return {self.channel: params["g"] * self.difference}
+
+
+def model_form_terms(channels, other: Mapping[str, np.ndarray] | None = None,
+                     other_model: str = "multibody") -> list[ModelForm]:
+    """Every model-form term for the channels of ``channels`` it is built for; with ``other`` (another
+    model's prediction of the same samples), also the difference of the two as a term per channel."""
+    terms = [ModelForm(kind, ch) for ch in CHANNELS if ch in channels for kind in KINDS]
+    if other is not None:
+        terms += [ModelDifference(ch, np.asarray(other[ch], float) - np.asarray(channels[ch], float), other_model)
+                  for ch in CHANNELS if ch in channels and ch in other]
+    return terms
 
 
 def is_model_form(name: str) -> bool:
@@ -123,6 +183,9 @@ def describe(term: ModelForm, params: Mapping[str, float], explained: float) -> 
     elif k == "gain_in_time":
         what = (f"the {label} follows the prediction with a gain {'rising' if params['g'] > 0 else 'falling'} "
                 f"{abs(params['g']):.2g} per half run in time")
+    elif k == "model_difference":
+        what = (f"the {label} follows the {term.other_model} prediction's difference from the baseline by "
+                f"{params['g']:.2g} of it")
     elif k == "position_shift":
         what = f"the bench's rack position is {params['delta']:+.3g} mm off the CMM report's space positions"
     else:
