@@ -238,8 +238,7 @@ class StoredReport:
 
 def stored_report(store, view: GearSetView, model: str = ANALYTICAL, test: str = TEST) -> StoredReport | None:
     """The stored diagnosis of ``view`` against ``model`` (None: the night stored none)."""
-    from rackqc.config import cmm_uncertainty_of
-    from rackqc.pipeline.diagnose.run import RULES_VERSION, effects_fingerprint, input_hash
+    from rackqc.pipeline.diagnose.key import RULES_VERSION, why_stale
     from rackqc.read import queries
 
     with store.connect() as conn:
@@ -247,13 +246,7 @@ def stored_report(store, view: GearSetView, model: str = ANALYTICAL, test: str =
     if row is None:
         return None
     run = view.runs.get(test)
-    uncertainty = cmm_uncertainty_of(store.settings.cmm_uncertainty_table, row["machine"])
-    stale = ""
-    if run is None or row["bench_run_id"] != run.run_id:
-        stale = "it is of an earlier bench run than the latest"
-    elif row["input_hash"] != input_hash(row["prediction_hash"], effects_fingerprint(), uncertainty):
-        stale = ("its inputs have changed since (the prediction, the effects registered, the CMM's uncertainty "
-                 f"or the diagnosis rules, now {RULES_VERSION})")
+    stale = why_stale(row, run.run_id if run is not None else None, store.settings.cmm_uncertainty(row["machine"]))
     # The hash holds RULES_VERSION: a current row was made by today's rules.
     return StoredReport(row["report"], row["model_version"], row["code_version"],
                         RULES_VERSION if not stale else "not known (made from other inputs)", row["computed_at"],

@@ -155,29 +155,21 @@ def diagnose_serial(store, serial: str, model: str = "analytical",
 
 def current_stored_diagnosis(conn, settings, serial: str, model: str) -> GearSetDiagnosis | None:
     """The stored diagnosis of the gear set's latest rack-drive run against the stored baseline
-    ``model``, if it is current: its input hash is the one the diagnosis stage would compute now
-    (the baseline prediction's, the effects registered, the CMM's stated uncertainty in this
-    configuration, the rules' version; :mod:`rackqc.pipeline.diagnose.key`). None otherwise, or
-    for a store without the diagnosis tables. Reads four rows; imports no statistics."""
-    from rackqc.pipeline.diagnose.key import effects_fingerprint, input_hash
-    from rackqc.read.queries import has_diagnoses
+    ``model``, if it is current (:func:`rackqc.pipeline.diagnose.key.why_stale`, the test the
+    Diagnose page makes too). None otherwise, or for a store without the diagnosis tables. Reads
+    three rows; imports no statistics."""
+    from rackqc.pipeline.diagnose.key import why_stale
+    from rackqc.read.queries import stored_diagnosis
 
-    if not has_diagnoses(conn):
+    row = stored_diagnosis(conn, serial, model)
+    if row is None or row["status"] != "ok" or row["report"] is None:
         return None
-    br, p, mv, d = m.BenchRun, m.Prediction, m.ModelVersion, m.Diagnosis
-    run_id = conn.execute(select(br.id).where(br.gear_set_serial == serial, br.test == TEST.value)
+    br = m.BenchRun
+    latest = conn.execute(select(br.id).where(br.gear_set_serial == serial, br.test == TEST.value)
                           .order_by(br.started_at.desc(), br.id.desc()).limit(1)).scalar()
-    prediction = conn.execute(select(p.model_version_id, p.input_hash, m.CmmReport.machine)
-                              .join(mv, mv.id == p.model_version_id)
-                              .outerjoin(m.CmmReport, m.CmmReport.id == p.cmm_report_id)
-                              .where(p.bench_run_id == run_id, mv.name == model, p.status == "ok")).first()
-    if run_id is None or prediction is None:
+    if why_stale(row, latest, settings.cmm_uncertainty(row["machine"])):
         return None
-    digest = input_hash(prediction.input_hash, effects_fingerprint(), settings.cmm_uncertainty(prediction.machine))
-    row = conn.execute(select(d.report, d.computed_at).where(
-        d.gear_set_serial == serial, d.bench_run_id == run_id, d.model_version_id == prediction.model_version_id,
-        d.status == "ok", d.input_hash == digest)).first()
-    return None if row is None or row.report is None else GearSetDiagnosis(row.report, "stored", row.computed_at)
+    return GearSetDiagnosis(row["report"], "stored", row["computed_at"])
 
 
 def all_serials(store) -> list[str]:

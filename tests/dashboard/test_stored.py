@@ -173,7 +173,7 @@ def test_missing_effects_per_serial_are_the_stored_reports(night):
 def test_a_stored_diagnosis_is_read_while_its_inputs_are_current(night):
     import dataclasses
 
-    from rackqc.pipeline.diagnose.run import RULES_VERSION
+    from rackqc.pipeline.diagnose.key import RULES_VERSION
     from rackqc.read.diagnosis import report_for, stored_report
 
     serial = min(_reports(night))

@@ -78,7 +78,7 @@ def diagnosis_said(browser, url: str, serial: str) -> str:
 
 
 def test_diagnose_shows_the_stored_report_and_its_versions(browser, url, edited):
-    from rackqc.pipeline.diagnose.run import RULES_VERSION
+    from rackqc.pipeline.diagnose.key import RULES_VERSION
 
     said = diagnosis_said(browser, url, edited[1])
     assert "Read from the night's stored diagnosis" in said
