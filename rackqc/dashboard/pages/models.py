@@ -62,11 +62,16 @@ def stored_ladder(errors: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame(rows, columns=["step", "model", "gear_set", "channel", "error"])
 
 
+def _version_errors(state) -> pd.DataFrame:
+    """Every prediction aggregated per model version, through ``state`` (context.per_store_state or the warm-up's)."""
+    return state("model_version_errors", queries.model_version_errors)
+
+
 @warmed
 def warm_up(over, state) -> None:
     """What the page opens on (context.keep_warm): every prediction aggregated per model version."""
     if not over.missing_tables(("model_versions", "predictions")):
-        state("model_version_errors", queries.model_version_errors)
+        _version_errors(state)
 
 
 def _versions():
@@ -74,7 +79,7 @@ def _versions():
         return message("No model versions are stored in this store yet: the compute stage (`rackqc compute`, "
                        "part of `rackqc nightly`) stores them.", "warning")
     # Every prediction of the store aggregated: once per store content, shared by every session.
-    table = per_store_state("model_version_errors", queries.model_version_errors)
+    table = _version_errors(per_store_state)
     with store().connect() as conn:
         days = queries.test_days(conn, 1)
         # The latest night's gear sets: a distribution per version, not every run of the year in pandas.

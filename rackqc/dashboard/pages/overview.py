@@ -64,7 +64,7 @@ def layout(serial: str = "", **_query):
     with store().connect() as conn:
         days = queries.test_days(conn)
     # Three COUNT(*) over the year: once per store content, not once per visit.
-    totals = per_store_state("counts", queries.counts)
+    totals = _totals(per_store_state)
     options = [{"label": d.isoformat(), "value": d.isoformat()} for d in days]
     return html.Div([
         page_header("Overview", "Last night's production: how many gear sets passed, which ones the model "
@@ -168,12 +168,21 @@ def trend_limits(over) -> dict[str, tuple[float, float]]:
     return {pid: (p.limits.yoke_clearance_max_um, p.limits.roll_pp_max_deg) for pid, p in over.products().items()}
 
 
+def _totals(state) -> dict:
+    """Gear sets, runs and racks of the store, through ``state`` (context.per_store_state or the warm-up's)."""
+    return state("counts", queries.counts)
+
+
+def _trend(state, by: str, limits: dict) -> pd.DataFrame:
+    """The trend grouped ``by``, through ``state`` (as :func:`_totals`)."""
+    return state(("trend", by), lambda c: queries.trend(c, by, limits))
+
+
 @warmed
 def warm_up(over, state) -> None:
     """What the page opens on (context.keep_warm): the totals and the trend by night."""
-    state("counts", queries.counts)
-    limits = trend_limits(over)
-    state(("trend", "day"), lambda c: queries.trend(c, "day", limits))
+    _totals(state)
+    _trend(state, "day", trend_limits(over))
 
 
 @callback(Output(ids.graph(ids.OV_TREND), "figure"), Input(ids.OV_TREND_BY, "value"))
@@ -181,7 +190,7 @@ def trend(by):
     limits = trend_limits(store())
     # 60 nights of gear sets each with its latest runs (1.3 s at 100,000 gear sets on a loaded
     # machine): the same for every visitor until a stage writes.
-    frame = per_store_state(("trend", by or "day"), lambda c: queries.trend(c, by or "day", limits))
+    frame = _trend(per_store_state, by or "day", limits)
     yoke = min((lim[0] for lim in limits.values()), default=None)
     return figures.trend_figure(frame, by or "day", yoke)
 

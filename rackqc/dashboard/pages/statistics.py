@@ -36,8 +36,7 @@ def layout(**_query):
     with store().connect() as conn:
         days = queries.test_days(conn)
     # Every batch of the year (7,300 at 2,000 gear sets a night): 0.5 s of SQL, once per store content.
-    batches = per_store_state(("distinct", "batch"), lambda conn: queries.distinct_values(conn, "batch"))
-    stations = per_store_state(("distinct", "station"), lambda conn: queries.distinct_values(conn, "station"))
+    batches, stations = _batches_and_stations(per_store_state)
     first, last = (days[-1], days[0]) if days else (None, None)
     return html.Div([
         page_header("Statistics", "Quality of a selection of production: how many racks reach each ISO 1328-1 "
@@ -64,17 +63,27 @@ def layout(**_query):
     ])
 
 
+def _batches_and_stations(state) -> tuple[list[str], list[str]]:
+    """Every batch and station of the store, through ``state`` (context.per_store_state or the warm-up's)."""
+    return (state(("distinct", "batch"), lambda conn: queries.distinct_values(conn, "batch")),
+            state(("distinct", "station"), lambda conn: queries.distinct_values(conn, "station")))
+
+
+def _moments(state, filters: queries.Filters) -> pd.DataFrame:
+    """The capability moments of the selection, through ``state`` (as :func:`_batches_and_stations`)."""
+    return state(("capability", filters), lambda conn: queries.capability(conn, filters))
+
+
 @warmed
 def warm_up(over, state) -> None:
     """What the page opens on (context.keep_warm): the batch and station lists, and the capability
     of every test day the date range starts with."""
-    state(("distinct", "batch"), lambda conn: queries.distinct_values(conn, "batch"))
-    state(("distinct", "station"), lambda conn: queries.distinct_values(conn, "station"))
+    _batches_and_stations(state)
     with over.connect() as conn:
         days = queries.test_days(conn)
     if days:
         filters = _filters(days[-1].isoformat(), days[0].isoformat(), None, None)
-        state(("capability", filters), lambda conn: queries.capability(conn, filters))
+        _moments(state, filters)
 
 
 def _filters(start, end, batch, station) -> queries.Filters:
@@ -90,7 +99,7 @@ def capability(start, end, batch, station):
     # Moments of every CMM value of the selection (1.7 s over 2,000 racks' values on a loaded
     # machine): the same for every visitor until a stage writes.
     filters = _filters(start, end, batch, station)
-    moments = per_store_state(("capability", filters), lambda conn: queries.capability(conn, filters))
+    moments = _moments(per_store_state, filters)
     table = figures.capability_table(moments)
     return figures.capability_figure(table, CAPABILITY_TARGET), capability_rows(table)
 
