@@ -184,10 +184,12 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
         run_data = moved
         problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True, other=other)
         selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
-    folds = position_folds(run_data.kinematics.rack_position_mm, BLOCK_PITCHES * product.transverse_pitch_mm)
-    selection = drop_unpredictive(problem, selection, folds, lambda name: not is_model_form(name))
+    # A pinion-locked term that differs between revolutions is told so first: that names what is wrong
+    # with it (the size changes along the rack), where the out-of-sample check only says it fails.
     segments = revolution_segments(run_data.kinematics.rack_position_mm, product.travel_per_rev_mm)
     selection = drop_inconsistent(problem, selection, segments, lambda name: pinion_locked(problem, name))
+    folds = position_folds(run_data.kinematics.rack_position_mm, BLOCK_PITCHES * product.transverse_pitch_mm)
+    selection = drop_unpredictive(problem, selection, folds, lambda name: not is_model_form(name))
     coloured = coloured_noise(problem, model_residuals(problem, selection.final), run_data.kinematics)
     # Catalogue effects only: a model-form finding is reported, not concluded, and the stroke difference
     # also reads a slow direction-dependent model error (a roll gain) as slow noise, which dropped it.
