@@ -375,8 +375,8 @@ tell_plainly(app)
 
 def main() -> None:
     """The console entry point: everyday mistakes end in a cause and a fix (rackqc.cli.errors)."""
-    import sys
-
+    from rackqc.cli import process
     from rackqc.cli.errors import run
 
-    sys.exit(run(app))
+    process.start()
+    process.leave(run(app))
