@@ -53,23 +53,29 @@ _AFTER_DRAWN = """function(figure, value, passed) {
             const holder = document.getElementById(%s);
             const plot = holder && holder.querySelector('.js-plotly-plot');
             const drawn = plot && plot._fullLayout && !holder.classList.contains('dash-graph--pending');
-            if (drawn || Date.now() - started > 5000) { done(value); } else { setTimeout(check, 30); }
+            const also = %s === null || document.querySelector(%s) !== null;
+            if ((drawn && also) || Date.now() - started > 5000) { done(value); } else { setTimeout(check, 30); }
         };
         check();
     });
 }"""
 
 
-def after_drawn(gate: str, graph_name: str, value: State) -> None:
-    """Copy ``value`` into the store ``gate`` once graph ``graph_name`` has been drawn.
+def after_drawn(gate: str, graph_name: str, value: State, in_layout: bool = False,
+                also_shown: str | None = None) -> None:
+    """Copy ``value`` into the store ``gate`` once graph ``graph_name`` has been drawn (and, if
+    given, an element matching the CSS selector ``also_shown`` is on the page); after 5 s anyway.
 
     Callbacks that listen to the gate start after the plot a page is for is on the screen,
     instead of competing with its drawing for the CPU (a page's first plot comes first).
+    ``in_layout``: the page's layout already holds the figure (no callback sets it on the first
+    view), so the gate also opens on the page's first drawing.
     """
     dom_id = json.dumps(ids.graph(graph_name), sort_keys=True, separators=(",", ":"))
-    clientside_callback(_AFTER_DRAWN % json.dumps(dom_id), Output(gate, "data"),
+    selector = json.dumps(also_shown)
+    clientside_callback(_AFTER_DRAWN % (json.dumps(dom_id), selector, selector), Output(gate, "data"),
                         Input(ids.graph(graph_name), "figure"), value, State(gate, "data"),
-                        prevent_initial_call=True)
+                        prevent_initial_call=not in_layout)
 
 
 # --- flags in words (every page shows a check the same way) ---------------------------------------

@@ -263,6 +263,8 @@ def worst_figure(summary: pd.DataFrame, n: int = 10, export: str | None = None) 
     return _finish(fig, f"Largest model error ({len(worst)} worst)", 320, export)
 
 
+#: Labelled test days on the trend's axis (the day a bar or point is hovered says its own).
+DAY_TICKS = 12
 TREND_AXES = {"day": "test day (date)", "station": "bench station (name)", "batch": "rack batch (name)"}
 
 
@@ -289,6 +291,11 @@ def trend_figure(trend: pd.DataFrame, by: str, yoke_limit_um: float | None, expo
     fig.update_yaxes(title_text="yoke travel pp (µm)", row=2, col=1)
     # Categories, also for days: a date axis would stretch one night over a week of empty time.
     fig.update_xaxes(type="category")
+    if by == "day":
+        # Days are labels of one width: a dozen of them flat, in the margin as set, instead of
+        # the browser measuring every night's label to choose an angle and a margin (of a 0.17 s
+        # draw, 0.12 s; benchmarks/bench_dashboard.py). Every night is still a bar and a point.
+        fig.update_xaxes(tickangle=0, nticks=DAY_TICKS, automargin=False)
     fig.update_xaxes(title_text=TREND_AXES[by], row=2, col=1)
     return _finish(fig, f"Trend by {by}", 460, export)
 

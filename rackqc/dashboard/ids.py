@@ -32,6 +32,10 @@ OV_SEARCH_MESSAGE = "overview-search-message"
 OV_GRID = "overview-grid"
 OV_DRAWN = "overview-drawn"
 OV_EFFECTS = "overview-effects"
+#: The table's first block of rows, written into the layout (answered in the browser, no round trip).
+OV_FIRST_ROWS = "overview-first-rows"
+#: A block of rows the browser could not answer from the layout: the server's request.
+OV_ROWS_ASKED = "overview-rows-asked"
 
 # --- gear set -----------------------------------------------------------------------------
 GS_SERIAL = "gear-set-serial"

@@ -7,7 +7,7 @@ from datetime import date
 import dash
 import dash_ag_grid as dag
 import pandas as pd
-from dash import Input, Output, State, callback, dcc, html, no_update
+from dash import Input, Output, State, callback, clientside_callback, dcc, html, no_update
 
 from rackqc.dashboard import figures, ids
 from rackqc.dashboard.components import after_drawn, flag_summary, graph_card, message, page_header
@@ -65,6 +65,11 @@ def layout(serial: str = "", **_query):
         days = queries.test_days(conn)
     # Three COUNT(*) over the year: once per store content, not once per visit.
     totals = _totals(per_store_state)
+    serial = (serial or "").strip()
+    # The trend and the table's first rows come with the layout (cached per store content and
+    # warmed), so the page's first view waits for no callback's round trip; a serial in the
+    # address asks the server for its filtered rows instead.
+    first_rows = None if serial else _first_rows(per_store_state)
     options = [{"label": d.isoformat(), "value": d.isoformat()} for d in days]
     return html.Div([
         page_header("Overview", "Last night's production: how many gear sets passed, which ones the model "
@@ -78,6 +83,8 @@ def layout(serial: str = "", **_query):
         html.Div(id=ids.OV_KPIS, className="kpis"),
         html.Div(id=ids.OV_NIGHT_STATUS),
         dcc.Store(id=ids.OV_DRAWN),
+        dcc.Store(id=ids.OV_FIRST_ROWS, data=first_rows),
+        dcc.Store(id=ids.OV_ROWS_ASKED),
         html.Div([graph_card(ids.OV_FLAGS, figures.empty_figure("judging the night's gear sets…")),
                   graph_card(ids.OV_WORST, figures.empty_figure("comparing measurement and model…"),
                              "Click a bar to open that gear set.")], className="row"),
@@ -88,7 +95,7 @@ def layout(serial: str = "", **_query):
                   dcc.RadioItems(id=ids.OV_TREND_BY, value="day", inline=True,
                                  options=[{"label": " day", "value": "day"}, {"label": " station", "value": "station"},
                                           {"label": " batch", "value": "batch"}])], className="controls"),
-        graph_card(ids.OV_TREND),
+        graph_card(ids.OV_TREND, _trend_figure(per_store_state, "day")),
         html.H3("All gear sets"),
         html.Div([dcc.Input(id=ids.OV_SEARCH, type="search", placeholder="Search serial, e.g. GS26-00012",
                             debounce=True, autoComplete="off", value=serial or "")], className="controls"),
@@ -101,7 +108,7 @@ def layout(serial: str = "", **_query):
                                     "animateRows": False, "tooltipShowDelay": 200,
                                     # Every column in the page (and its text searchable), not only those scrolled to.
                                     "suppressColumnVirtualisation": True},
-                   filterModel=_serial_filter(serial.strip()) if serial and serial.strip() else {},
+                   filterModel=_serial_filter(serial) if serial else {},
                    style={"height": "520px"}),
     ])
 
@@ -159,8 +166,10 @@ def night(_drawn, day, session):
 # The night's stored flags are one indexed read (milliseconds), so a plain callback: a background
 # job's process is forked from the threaded server, and a fork taken while another request thread
 # is inside SQLite inherits its lock and hangs (seen in benchmarks/bench_dashboard.py).
-# It starts once the trend is on the screen.
-after_drawn(ids.OV_DRAWN, ids.OV_TREND, State(ids.OV_DAY, "value"))
+# It starts once the trend and the table's first rows are on the screen (its three plots cost the
+# browser 0.2-0.3 s to draw: drawn before, they delayed the rows).
+after_drawn(ids.OV_DRAWN, ids.OV_TREND, State(ids.OV_DAY, "value"), in_layout=True,
+            also_shown=f"#{ids.OV_GRID} .ag-cell[col-id='serial'] a")
 
 
 def trend_limits(over) -> dict[str, tuple[float, float]]:
@@ -178,21 +187,38 @@ def _trend(state, by: str, limits: dict) -> pd.DataFrame:
     return state(("trend", by), lambda c: queries.trend(c, by, limits))
 
 
+def _first_rows(state) -> dict:
+    """The table's first block as it opens (no search, failures first), through ``state`` (as
+    :func:`_totals`): {"endRow", "response"}, what the browser answers the grid's first request
+    with (:data:`_FIRST_ROWS_OR_ASK`)."""
+    return state(("grid", "first block", BLOCK_ROWS),
+                 lambda c: {"endRow": BLOCK_ROWS, "response": rows_response(c, "", 0, BLOCK_ROWS, [])})
+
+
 @warmed
 def warm_up(over, state) -> None:
-    """What the page opens on (context.keep_warm): the totals and the trend by night."""
+    """What the page opens on (context.keep_warm): the totals, the trend by night and the table's
+    first rows."""
     _totals(state)
     _trend(state, "day", trend_limits(over))
+    _first_rows(state)
 
 
-@callback(Output(ids.graph(ids.OV_TREND), "figure"), Input(ids.OV_TREND_BY, "value"))
-def trend(by):
+def _trend_figure(state, by: str):
+    """The trend figure grouped ``by`` (day, station, batch) with the products' tightest yoke limit,
+    through ``state`` (as :func:`_totals`): the layout's first view and the "Trend by" choice."""
     limits = trend_limits(store())
-    # 60 nights of gear sets each with its latest runs (1.3 s at 100,000 gear sets on a loaded
-    # machine): the same for every visitor until a stage writes.
-    frame = _trend(per_store_state, by or "day", limits)
+    # A year of nights, each gear set with its latest runs (0.97 s at 730,000 gear sets): the
+    # same for every visitor until a stage writes.
+    frame = _trend(state, by or "day", limits)
     yoke = min((lim[0] for lim in limits.values()), default=None)
     return figures.trend_figure(frame, by or "day", yoke)
+
+
+@callback(Output(ids.graph(ids.OV_TREND), "figure"), Input(ids.OV_TREND_BY, "value"), prevent_initial_call=True)
+def trend(by):
+    # The layout draws the trend by day; this answers a change of "Trend by".
+    return _trend_figure(per_store_state, by)
 
 
 @callback(Output(ids.OV_GRID, "filterModel"), Output(ids.OV_SEARCH_MESSAGE, "children"),
@@ -213,16 +239,42 @@ def search(text):
     return model, message(f"{total:,} gear set{'s' if total != 1 else ''} match '{text}'.", "info")
 
 
-@callback(Output(ids.OV_GRID, "getRowsResponse"), Input(ids.OV_GRID, "getRowsRequest"))
+#: The grid's request for a block of rows, answered in the browser: the first block as the page
+#: opens (no search, no sort) from the layout, once (the store is emptied, so a later request of
+#: the same block, e.g. after a search is cleared, reads the store again); any other block is
+#: handed to the server (:func:`rows`).
+_FIRST_ROWS_OR_ASK = """function(request, first) {
+    const skip = window.dash_clientside.no_update;
+    if (!request) { return [skip, skip, skip]; }
+    const plain = first && request.startRow === 0 && request.endRow === first.endRow
+        && !Object.keys(request.filterModel || {}).length && !(request.sortModel || []).length;
+    if (plain) { return [first.response, null, skip]; }
+    return [skip, skip, {startRow: request.startRow, endRow: request.endRow, filterModel: request.filterModel,
+                         sortModel: request.sortModel, asked_at_ms: Date.now()}];
+}"""
+clientside_callback(_FIRST_ROWS_OR_ASK, Output(ids.OV_GRID, "getRowsResponse", allow_duplicate=True),
+                    Output(ids.OV_FIRST_ROWS, "data"), Output(ids.OV_ROWS_ASKED, "data"),
+                    Input(ids.OV_GRID, "getRowsRequest"), State(ids.OV_FIRST_ROWS, "data"),
+                    prevent_initial_call=True)
+
+
+@callback(Output(ids.OV_GRID, "getRowsResponse", allow_duplicate=True), Input(ids.OV_ROWS_ASKED, "data"),
+          prevent_initial_call=True)
 def rows(request):
     if not request:
         return no_update
     text = ((request.get("filterModel") or {}).get("serial") or {}).get("filter", "")
     sort = [(s["colId"], s["sort"]) for s in request.get("sortModel") or []]
     with store().connect() as conn:
-        frame, total = queries.verdict_page(conn, queries.Filters(serial_contains=text),
-                                            request.get("startRow", 0), request.get("endRow", BLOCK_ROWS), sort)
-        missing = queries.missing_effects(conn, frame["serial"].tolist())
+        return rows_response(conn, text, request.get("startRow", 0), request.get("endRow", BLOCK_ROWS), sort)
+
+
+def rows_response(conn, serial_contains: str, start: int, end: int, sort: list[tuple[str, str]]) -> dict:
+    """The grid's rows ``start`` to ``end`` whose serial contains ``serial_contains`` (failures first,
+    or by ``sort``: [(column, "asc"|"desc")]), with each one's missing effects, and how many match:
+    AG Grid's getRowsResponse."""
+    frame, total = queries.verdict_page(conn, queries.Filters(serial_contains=serial_contains), start, end, sort)
+    missing = queries.missing_effects(conn, frame["serial"].tolist())
     frame["missing_effects"] = [missing_effects_words(missing.get(s)) for s in frame["serial"]]
     return {"rowData": grid_rows(frame), "rowCount": total}
 
