@@ -2,7 +2,7 @@
 
     python benchmarks/bench_dashboard.py [--sets-per-night 2000] [--nights 365] [--repeat 10]
                                          [--only gear-set|overview|pages|queries] [--sets N]
-                                         [--store-cache DIR]
+                                         [--store-cache DIR] [--page overview ...]
 
 The large store (2,000 gear sets a night for 365 nights: 730,000 gear sets, 1.46 million bench
 runs and predictions, 730,000 stored diagnoses) is written once into ``--store-cache DIR`` and
@@ -27,6 +27,8 @@ folder removed afterwards. Writing it prints each phase's wall time.
    and its serial checked; then its stored diagnosis and the night's stored population drawn),
    Models (the error-by-effect chart from the stored versions), Statistics (capability table and
    yield). Fresh: a new Dash session each visit (the session cache cold); warm: the same session again.
+   ``--page NAME`` (repeatable) times only the pages whose name starts with NAME (e.g. overview).
+   Each visit's CPU time of browser and server is printed beside its wall time.
    The last night's gear sets are ingested-like rows with their series, predicted by the real compute
    stage and judged by the real quality stage; the other nights carry prediction rows without series.
 4. The SQL behind every page on its own (``--only queries``), against the warm limit, page by
@@ -441,8 +443,11 @@ def visit_s(driver, url: str, checks: list, fresh: bool) -> float:
     return max(wait_ms(driver, script, *args, timeout_s=120) for script, args in checks) / 1000
 
 
-def bench_pages(driver, data: Path, work: Path, repeat: int) -> dict[str, dict[str, list[float]]]:
-    """Per page, the fresh-session and warm visits (seconds)."""
+def bench_pages(driver, data: Path, work: Path, repeat: int, only: list[str] | None = None
+                ) -> dict[str, dict[str, list[float]]]:
+    """Per page (those whose name starts with one of ``only``, default all), the fresh-session and
+    warm visits and the CPU seconds of each (browser and server), as "fresh", "warm",
+    "fresh_cpu", "warm_cpu"."""
     engine = make_engine(Settings.load(data_dir=data).db_url)
     with engine.connect() as conn:
         # One of the last night's gear sets the diagnosis stage diagnosed (its stored report is current).
@@ -453,12 +458,19 @@ def bench_pages(driver, data: Path, work: Path, repeat: int) -> dict[str, dict[s
     out: dict[str, dict[str, list[float]]] = {}
     with serve_in_thread(app) as url:
         for name, (path, checks) in page_checks(serial).items():
+            if only and not any(name.startswith(o) for o in only):
+                continue
             print(f"  timing {name} …", file=sys.stderr, flush=True)
-            visit_s(driver, url + path, checks, fresh=True)        # assets into the browser cache
-            fresh = [visit_s(driver, url + path, checks, fresh=True) for _ in range(repeat)]
-            visit_s(driver, url + path, checks, fresh=False)       # this session's caches filled
-            warm = [visit_s(driver, url + path, checks, fresh=False) for _ in range(repeat)]
-            out[name] = {"fresh": fresh, "warm": warm}
+            out[name] = {}
+            for kind, fresh in (("fresh", True), ("warm", False)):
+                # The first: assets into the browser cache (fresh), this session's caches filled (warm).
+                visit_s(driver, url + path, checks, fresh=fresh)
+                times, cpus = [], []
+                for _ in range(repeat):
+                    cpu = cpu_seconds(driver)
+                    times.append(visit_s(driver, url + path, checks, fresh=fresh))
+                    cpus.append(cpu_seconds(driver) - cpu)
+                out[name] |= {kind: times, f"{kind}_cpu": cpus}
     return out
 
 
@@ -549,6 +561,9 @@ def main() -> None:
                         help="gear sets in all (benchmarks/run.sh's QUICK size), instead of a night's times nights")
     parser.add_argument("--repeat", type=int, default=10)
     parser.add_argument("--only", choices=["gear-set", "overview", "pages", "queries"], default=None)
+    parser.add_argument("--page", action="append", default=None,
+                        help="with --only pages: time only the pages whose name starts with this (repeatable), "
+                             "e.g. overview")
     parser.add_argument("--store-cache", type=Path, default=None,
                         help="folder to build the large store in once and reuse on later runs of the same size "
                              "(e.g. ~/.cache/rackqc-bench); default: a temporary one, removed afterwards")
@@ -587,9 +602,9 @@ def main() -> None:
                        "trend)", night, OVERVIEW_LIMIT_S, load)
             if args.only in (None, "pages"):
                 load = os.getloadavg()[0]
-                for name, visits in bench_pages(driver, data, work, args.repeat).items():
-                    report(f"{name}, fresh session", visits["fresh"], FRESH_LIMIT_S, load)
-                    report(f"{name}, warm", visits["warm"], WARM_LIMIT_S, load)
+                for name, visits in bench_pages(driver, data, work, args.repeat, args.page).items():
+                    report(f"{name}, fresh session", visits["fresh"], FRESH_LIMIT_S, load, visits["fresh_cpu"])
+                    report(f"{name}, warm", visits["warm"], WARM_LIMIT_S, load, visits["warm_cpu"])
     finally:
         shutil.rmtree(work, ignore_errors=True)
 

@@ -4,6 +4,7 @@ verdicts first, the serial in the URL, links between the pages, plant words and 
 from __future__ import annotations
 
 import shutil
+from contextlib import contextmanager
 from urllib.parse import parse_qs, urlparse
 
 import pytest
@@ -40,7 +41,101 @@ def layout_of(driver, component_id) -> dict:
         " yaxis: p.layout.yaxis, xaxis: p.layout.xaxis})) : null;", dom_id(component_id))
 
 
+#: Installed before a page's own scripts: every callback request's output and when it was sent
+#: (ms since navigation), and when the Overview's first row with a serial link was on the screen.
+_REQUESTS = """
+window.__asked = [];
+const fetched = window.fetch;
+window.fetch = function(url, options) {
+    if (String(url).includes('_dash-update-component') && options && options.body) {
+        try { window.__asked.push([performance.now(), JSON.parse(options.body).output]); } catch (e) {}
+    }
+    return fetched.apply(this, arguments);
+};
+new MutationObserver(() => {
+    if (!window.__rows_at && document.querySelector("#%s .ag-cell[col-id='serial'] a")) {
+        window.__rows_at = performance.now();
+    }
+}).observe(document, {subtree: true, childList: true});
+""" % ids.OV_GRID
+
+
+@contextmanager
+def requests_logged(driver):
+    """While inside, every page load records its callback requests (:data:`_REQUESTS`)."""
+    hook = driver.execute_cdp_cmd("Page.addScriptToEvaluateOnNewDocument", {"source": _REQUESTS})["identifier"]
+    try:
+        yield
+    finally:
+        driver.execute_cdp_cmd("Page.removeScriptToEvaluateOnNewDocument", {"identifier": hook})
+
+
+def asked(driver) -> list[tuple[float, str]]:
+    """(ms since navigation, output) of every callback request of this page load."""
+    return [(t, output) for t, output in driver.execute_script("return window.__asked || [];")]
+
+
 # --- 1. verdicts first ------------------------------------------------------------------------
+
+def test_overview_opens_with_the_trend_and_the_first_rows_in_its_layout(browser, app_url, failing_serial):
+    """No round trip before the page's first view (issue 17's warm limit over a year): the trend
+    and the first block of rows come with the layout; the night's panels ask once they are shown."""
+    with requests_logged(browser):
+        browser.get(app_url + "/")
+        wait(browser, lambda d: d.execute_script(GRID_ROWS, ids.OV_GRID) > 1, "the table's first rows")
+        wait(browser, lambda d: "pass" in text_of(d, ids.OV_KPIS), "the night's verdicts")
+        requests = asked(browser)
+        rows_at = browser.execute_script("return window.__rows_at;")
+    outputs = [output for _, output in requests]
+    assert not [o for o in outputs if "getRowsResponse" in o]            # the rows came with the layout
+    assert not [o for o in outputs if ids.OV_TREND in o and ids.OV_KPIS not in o]   # so did the trend
+    assert "gear sets" in trace_names(browser, ids.graph(ids.OV_TREND))
+    assert grid_cells(browser, ids.OV_GRID, "serial")[0] == failing_serial   # failures first, as the server sorts
+    night = [t for t, o in requests if ids.OV_KPIS in o]
+    assert night and min(night) > rows_at                               # the night waited for the rows
+    assert console_errors(browser) == []
+
+
+def test_overview_trend_by_station_is_drawn_on_request(browser, app_url, plant_store):
+    """The layout draws the trend by day; "Trend by" station asks the server for that one."""
+    from sqlalchemy import create_engine, text
+
+    engine = create_engine(f"sqlite:///{plant_store / 'rackqc.sqlite'}")
+    with engine.connect() as conn:
+        stations = {s for (s,) in conn.execute(text("SELECT DISTINCT station FROM bench_runs"))}
+    engine.dispose()
+    script = ("const h = document.getElementById(arguments[0]); const p = h && h.querySelector('.js-plotly-plot');"
+              "return p && p.data && p.data.length ? p.data[0].x : null;")
+    browser.get(app_url + "/")
+    days = wait(browser, lambda d: d.execute_script(script, dom_id(ids.graph(ids.OV_TREND))), "the trend by day")
+    assert all(len(day) == 10 and day[4] == "-" for day in days)         # ISO test days
+    browser.find_element("css selector", f"#{ids.OV_TREND_BY} input[value='station']").click()
+    groups = wait(browser, lambda d: (x := d.execute_script(script, dom_id(ids.graph(ids.OV_TREND)))) and
+                  set(x) == stations and x, "the trend by station")
+    assert set(groups) == stations
+    assert console_errors(browser) == []
+
+
+def test_overview_asks_the_server_for_the_rows_once_the_search_is_cleared(browser, app_url, serial):
+    """The layout's rows answer the first request only: the same block asked again (the search
+    cleared) comes from the server, as the store holds it now."""
+    from selenium.webdriver.common.keys import Keys
+
+    with requests_logged(browser):
+        browser.get(app_url + "/")
+        wait(browser, lambda d: d.execute_script(GRID_ROWS, ids.OV_GRID) > 1, "every gear set in the table")
+        every = grid_cells(browser, ids.OV_GRID, "serial")
+        box = browser.find_element("id", ids.OV_SEARCH)
+        box.send_keys(serial, Keys.ENTER)
+        wait(browser, lambda d: d.execute_script(GRID_ROWS, ids.OV_GRID) == 1, "the table narrowed to the match")
+        retype(box, "")
+        box.send_keys(Keys.ENTER)
+        wait(browser, lambda d: d.execute_script(GRID_ROWS, ids.OV_GRID) > 1, "every gear set back")
+        rows_asked = [o for _, o in asked(browser) if "getRowsResponse" in o]
+    assert grid_cells(browser, ids.OV_GRID, "serial") == every
+    assert len(rows_asked) == 2                                          # the search's block and the cleared one
+    assert console_errors(browser) == []
+
 
 def test_overview_search_filters_the_table(browser, app_url, serial):
     from selenium.webdriver.common.keys import Keys

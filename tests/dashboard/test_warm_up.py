@@ -39,6 +39,10 @@ def test_every_page_s_opening_aggregates_are_cached_by_the_warm_up(plant_store, 
     assert _cached(app, "counts") == counts
     pd.testing.assert_frame_equal(_cached(app, "model_version_errors"), errors)
     assert not _cached(app, ("trend", "day")).empty
+    # The Overview's layout opens on the trend's figure and the table's first block, not a round trip.
+    assert _cached(app, ("trend figure", "day"))["data"]
+    first = _cached(app, ("grid", "first block", 100))
+    assert first["endRow"] == 100 and first["response"]["rowData"] and first["response"]["rowCount"] > 0
     assert _cached(app, ("distinct", "station"))
     # What the date picker sends back: the ISO days of its range.
     filters = queries.Filters(day_from=date.fromisoformat(str(days[-1])[:10]), day_to=date.fromisoformat(str(days[0])[:10]))

@@ -85,17 +85,17 @@ def layout(serial: str = "", **_query):
         dcc.Store(id=ids.OV_DRAWN),
         dcc.Store(id=ids.OV_FIRST_ROWS, data=first_rows),
         dcc.Store(id=ids.OV_ROWS_ASKED),
-        html.Div([graph_card(ids.OV_FLAGS, figures.empty_figure("judging the night's gear sets…")),
-                  graph_card(ids.OV_WORST, figures.empty_figure("comparing measurement and model…"),
+        html.Div([graph_card(ids.OV_FLAGS, _WAITING[ids.OV_FLAGS]),
+                  graph_card(ids.OV_WORST, _WAITING[ids.OV_WORST],
                              "Click a bar to open that gear set.")], className="row"),
-        graph_card(ids.OV_EFFECTS, figures.empty_figure("reading the night's stored diagnoses…"),
+        graph_card(ids.OV_EFFECTS, _WAITING[ids.OV_EFFECTS],
                    "Against the analytical model, as the night's diagnosis stage stored it; the table's column "
                    "\"Missing effects\" names them per gear set, the Diagnose page explains one."),
         html.Div([html.Label("Trend by"),
                   dcc.RadioItems(id=ids.OV_TREND_BY, value="day", inline=True,
                                  options=[{"label": " day", "value": "day"}, {"label": " station", "value": "station"},
                                           {"label": " batch", "value": "batch"}])], className="controls"),
-        graph_card(ids.OV_TREND, _trend_figure(per_store_state, "day")),
+        graph_card(ids.OV_TREND, _trend_figure(per_store_state, store(), "day")),
         html.H3("All gear sets"),
         html.Div([dcc.Input(id=ids.OV_SEARCH, type="search", placeholder="Search serial, e.g. GS26-00012",
                             debounce=True, autoComplete="off", value=serial or "")], className="controls"),
@@ -111,6 +111,13 @@ def layout(serial: str = "", **_query):
                    filterModel=_serial_filter(serial) if serial else {},
                    style={"height": "520px"}),
     ])
+
+
+#: What the night's three plots say until their callbacks answer: built once (a plotly figure
+#: costs the layout 10-15 ms each to build).
+_WAITING = {name: figures.empty_figure(text).to_plotly_json() for name, text in (
+    (ids.OV_FLAGS, "judging the night's gear sets…"), (ids.OV_WORST, "comparing measurement and model…"),
+    (ids.OV_EFFECTS, "reading the night's stored diagnoses…"))}
 
 
 def _kpi(value, text, kind="") -> html.Div:
@@ -200,25 +207,32 @@ def warm_up(over, state) -> None:
     """What the page opens on (context.keep_warm): the totals, the trend by night and the table's
     first rows."""
     _totals(state)
-    _trend(state, "day", trend_limits(over))
+    _trend_figure(state, over, "day")
     _first_rows(state)
 
 
-def _trend_figure(state, by: str):
-    """The trend figure grouped ``by`` (day, station, batch) with the products' tightest yoke limit,
-    through ``state`` (as :func:`_totals`): the layout's first view and the "Trend by" choice."""
-    limits = trend_limits(store())
-    # A year of nights, each gear set with its latest runs (0.97 s at 730,000 gear sets): the
-    # same for every visitor until a stage writes.
-    frame = _trend(state, by or "day", limits)
-    yoke = min((lim[0] for lim in limits.values()), default=None)
-    return figures.trend_figure(frame, by or "day", yoke)
+def _trend_figure(state, over, by: str) -> dict:
+    """The trend figure grouped ``by`` (day, station, batch) with the products' tightest yoke limit
+    of the store ``over``, through ``state`` (as :func:`_totals`), as plotly's JSON: the layout's
+    first view and the "Trend by" choice."""
+    by = by or "day"
+
+    def draw(_conn) -> dict:
+        limits = trend_limits(over)
+        # A year of nights, each gear set with its latest runs (0.97 s at 730,000 gear sets):
+        # the same for every visitor until a stage writes.
+        frame = _trend(state, by, limits)
+        yoke = min((lim[0] for lim in limits.values()), default=None)
+        return figures.trend_figure(frame, by, yoke).to_plotly_json()
+
+    # The figure, not only its rows, kept: building the two-panel figure costs 0.08 s a visit.
+    return state(("trend figure", by), draw)
 
 
 @callback(Output(ids.graph(ids.OV_TREND), "figure"), Input(ids.OV_TREND_BY, "value"), prevent_initial_call=True)
 def trend(by):
     # The layout draws the trend by day; this answers a change of "Trend by".
-    return _trend_figure(per_store_state, by)
+    return _trend_figure(per_store_state, store(), by)
 
 
 @callback(Output(ids.OV_GRID, "filterModel"), Output(ids.OV_SEARCH_MESSAGE, "children"),
