@@ -293,8 +293,9 @@ def trend_figure(trend: pd.DataFrame, by: str, yoke_limit_um: float | None, expo
     fig.update_xaxes(type="category")
     if by == "day":
         # Days are labels of one width: a dozen of them flat, in the margin as set, instead of
-        # the browser measuring every night's label to choose an angle and a margin (of a 0.17 s
-        # draw, 0.12 s; benchmarks/bench_dashboard.py). Every night is still a bar and a point.
+        # the browser measuring every night's label to choose an angle and a margin (Plotly.newPlot
+        # of 60 nights in Chromium: 0.03-0.05 s instead of 0.09-0.18 s, docs/performance.md).
+        # Every night is still a bar and a point, its day on hover.
         fig.update_xaxes(tickangle=0, nticks=DAY_TICKS, automargin=False)
     fig.update_xaxes(title_text=TREND_AXES[by], row=2, col=1)
     return _finish(fig, f"Trend by {by}", 460, export)

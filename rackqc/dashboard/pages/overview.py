@@ -254,9 +254,10 @@ def search(text):
 
 
 #: The grid's request for a block of rows, answered in the browser: the first block as the page
-#: opens (no search, no sort) from the layout, once (the store is emptied, so a later request of
-#: the same block, e.g. after a search is cleared, reads the store again); any other block is
-#: handed to the server (:func:`rows`).
+#: opens (no search, no sort) from the layout, once (the layout's store is emptied, so a later
+#: request of the same block, e.g. after a search is cleared, goes to the server and reads the
+#: database as it is then); any other block is handed to the server (:func:`rows`). The time
+#: asked makes two equal requests two changes of the server's input.
 _FIRST_ROWS_OR_ASK = """function(request, first) {
     const skip = window.dash_clientside.no_update;
     if (!request) { return [skip, skip, skip]; }
