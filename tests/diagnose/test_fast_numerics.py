@@ -171,3 +171,43 @@ def test_the_periodic_lines_trials_at_once_equal_one_lstsq_fit_per_trial():
     assert best == int(np.argmax(each))
     assert explained == pytest.approx(max(each), rel=1e-9)
     assert trials[best] == pytest.approx(1.37, abs=0.02)
+
+
+def direct_shift(values, s, direction, delta_mm):
+    """b(s + δ) within each stroke, from scratch: sort the stroke, interpolate, extend by the end slopes."""
+    out = np.array(values, float)
+    edges = np.flatnonzero(np.diff(direction) != 0) + 1
+    for part in np.split(np.arange(len(values)), edges):
+        ok = part[np.isfinite(out[part])]
+        x, y = s[ok], out[ok]
+        order = np.argsort(x)
+        x, y = x[order], y[order]
+        t = s[part] + delta_mm
+        v = np.interp(t, x, y)
+        v = np.where(t < x[0], y[0] + (t - x[0]) * (y[1] - y[0]) / (x[1] - x[0]), v)
+        v = np.where(t > x[-1], y[-1] + (t - x[-1]) * (y[-1] - y[-2]) / (x[-1] - x[-2]), v)
+        out[part] = np.where(np.isfinite(out[part]), v, out[part])
+    return out
+
+
+def test_the_position_shift_sorted_once_a_run_equals_the_shift_from_scratch_on_each_run():
+    """The ``position_shift`` term sorts a run's strokes once (model_form.StrokeInterpolation); read on
+    a second run (other positions, another baseline, a NaN), it must follow that run, not the first.
+    Shifts inside and beyond a stroke's ends (4 mm: the end slopes)."""
+    from rackqc.pipeline.diagnose.model_form import ModelForm
+
+    product = read_product(DATA / "products" / "RP7-M20.toml")
+    rack = RackGeometry.perfect(product)
+    term = ModelForm("position_shift", "rack_roll")
+    for zero, scale in ((77.0, 1.0), (12.0, -3.0)):
+        kin = Kinematics.rack_drive(product, pinion_zero_deg=zero)
+        kin = Kinematics(kin.time_s, kin.rack_position_mm * (1 + 0.01 * scale), kin.direction, kin.pinion_angle_deg)
+        s = kin.rack_position_mm      # a baseline with kinks, as the model's between tooth spaces
+        b = scale * (np.abs(np.sin(0.2 * s)) + 0.01 * s + 0.1 * kin.direction)
+        b[len(b) // 3] = np.nan
+        ctx = EffectContext(kin, product, rack, {"rack_roll": b})
+        for delta in (-0.7, 0.0, 0.35, 4.0):
+            got = term.contribution(ctx, {"delta": delta})["rack_roll"]
+            want = direct_shift(b, s, kin.direction, delta) - b
+            assert np.nanmax(np.abs(want)) > 0.1 * abs(delta) * abs(scale) or delta == 0
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.nanmax(np.abs(b)))

@@ -64,13 +64,21 @@ class ModelForm(Effect):
         self.physics = f"model form: {kind.replace('_', ' ')} of the {channel_of(channel).label} prediction"
         self.channels = (channel,)
         self.parameters = _PARAMETERS[kind]
+        self._sorted: tuple | None = None      # (ctx, its StrokeInterpolation): see _strokes
+
+    def _strokes(self, ctx: EffectContext, b: np.ndarray) -> "StrokeInterpolation":
+        """The baseline's strokes sorted by position, once per run: a fit evaluates the shift ~10 times
+        for each of ~40 fits a diagnosis, and the sort was most of each evaluation."""
+        if self._sorted is None or self._sorted[0] is not ctx:
+            kin = ctx.kinematics
+            self._sorted = (ctx, StrokeInterpolation(b, np.asarray(kin.rack_position_mm, float),
+                                                     np.asarray(kin.direction)))
+        return self._sorted[1]
 
     def contribution(self, ctx: EffectContext, params: Mapping[str, float]) -> dict[str, np.ndarray]:
         b = np.asarray(ctx.baseline[self.channel], float)
         if self.kind == "position_shift":
-            kin = ctx.kinematics
-            return {self.channel: shifted_along_stroke(b, np.asarray(kin.rack_position_mm, float),
-                                                       np.asarray(kin.direction), params["delta"]) - b}
+            return {self.channel: self._strokes(ctx, b).shifted(params["delta"]) - b}
         return {self.channel: _regressors(self.kind, ctx, b) @ np.array([params[p.name] for p in self.parameters])}
 
 
@@ -105,22 +113,37 @@ def shifted_along_stroke(values: np.ndarray, s: np.ndarray, direction: np.ndarra
     Exact, not the first-order δ·b': b' jumps at every space, so δ·b' leaves a kink of
     δ·Δb' at each of them, which a per-tooth pinion pattern half follows (a 0.3-0.6 mm shift then made
     ``pinion_pitch``/``pinion_helix`` in 3 of 10 clean gear sets, docs/diagnosis.md)."""
-    out = np.array(values, float)
-    edges = np.flatnonzero(np.diff(direction) != 0) + 1
-    for part in np.split(np.arange(len(values)), edges):
-        ok = part[np.isfinite(out[part])]
-        if len(ok) < 2 or np.ptp(s[ok]) <= 0:
-            continue
-        order = ok[np.argsort(s[ok])]
-        x, y = s[order], out[order]
-        target = s[part] + delta_mm
-        inside = np.interp(target, x, y)
-        low_slope = (y[1] - y[0]) / max(x[1] - x[0], 1e-12)
-        high_slope = (y[-1] - y[-2]) / max(x[-1] - x[-2], 1e-12)
-        inside = np.where(target < x[0], y[0] + (target - x[0]) * low_slope, inside)
-        inside = np.where(target > x[-1], y[-1] + (target - x[-1]) * high_slope, inside)
-        out[part] = np.where(np.isfinite(out[part]), inside, out[part])
-    return out
+    return StrokeInterpolation(values, s, direction).shifted(delta_mm)
+
+
+class StrokeInterpolation:
+    """:func:`shifted_along_stroke` for one run's values, the strokes split and sorted once (what does
+    not depend on δ), so that each δ costs one ``np.interp`` a stroke: the ``position_shift`` fit
+    evaluates it for every step of its optimiser."""
+
+    def __init__(self, values: np.ndarray, s: np.ndarray, direction: np.ndarray):
+        self.values = np.array(values, float)
+        self.strokes = []            # (its samples, the finite ones sorted, x, y, low and high end slopes)
+        edges = np.flatnonzero(np.diff(direction) != 0) + 1
+        for part in np.split(np.arange(len(values)), edges):
+            ok = part[np.isfinite(self.values[part])]
+            if len(ok) < 2 or np.ptp(s[ok]) <= 0:
+                continue
+            order = ok[np.argsort(s[ok])]
+            x, y = s[order], self.values[order]
+            low_slope = (y[1] - y[0]) / max(x[1] - x[0], 1e-12)
+            high_slope = (y[-1] - y[-2]) / max(x[-1] - x[-2], 1e-12)
+            self.strokes.append((part, s[part], np.isfinite(self.values[part]), x, y, low_slope, high_slope))
+
+    def shifted(self, delta_mm: float) -> np.ndarray:
+        out = self.values.copy()
+        for part, s_part, finite, x, y, low_slope, high_slope in self.strokes:
+            target = s_part + delta_mm
+            inside = np.interp(target, x, y)
+            inside = np.where(target < x[0], y[0] + (target - x[0]) * low_slope, inside)
+            inside = np.where(target > x[-1], y[-1] + (target - x[-1]) * high_slope, inside)
+            out[part] = np.where(finite, inside, out[part])
+        return out
 
 
 def slope_along_stroke(values: np.ndarray, s: np.ndarray, direction: np.ndarray) -> np.ndarray:
