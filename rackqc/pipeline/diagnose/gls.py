@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.sparse import csr_array
 
-from rackqc.pipeline.diagnose.noise import NoiseModel
+from rackqc.pipeline.diagnose.noise import NoiseModel, sparse_basis
 
 
 @dataclass(frozen=True, eq=False)
@@ -43,7 +43,7 @@ class Whitener:
             K = np.empty((1 + B.shape[1],) * 2)
             K[0, 0], K[0, 1:], K[1:, 0] = n, ones, ones
             K[1:, 1:] = B.T @ B + np.eye(B.shape[1]) * (noise.sigma_white / noise.sigma_space) ** 2
-            return cls(noise, _spd_inverse(K), True, csr_array(B), csr_array(B.T))
+            return cls(noise, _spd_inverse(K), True, *sparse_basis(B))
         return cls(noise, np.array([[1.0 / n]]), False)
 
     @property

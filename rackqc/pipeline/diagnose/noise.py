@@ -191,12 +191,34 @@ def _basis_eigen(B: np.ndarray) -> tuple[np.ndarray, np.ndarray, csr_array]:
     if hit is not None and hit[0] is B:
         return hit[1]
     d, U = np.linalg.eigh(B.T @ B) if B.shape[1] else (np.zeros(0), np.zeros((0, 0)))
-    value = (np.clip(d, 0.0, None), U, csr_array(B.T))
-    if len(_EIGEN) >= EIGEN_CACHE:
-        # Tolerant of another thread (the dashboard's callbacks) evicting the same entry first.
-        _EIGEN.pop(next(iter(_EIGEN), None), None)
-    _EIGEN[id(B)] = (B, value)
+    value = (np.clip(d, 0.0, None), U, sparse_basis(B)[1])
+    _remember(_EIGEN, B, value)
     return value
+
+
+#: The last few bases as sparse (B, Bᵀ), by identity: the likelihoods (:func:`_basis_eigen`) and the
+#: channel's whitener (:class:`~rackqc.pipeline.diagnose.gls.Whitener`) read the same B, and finding
+#: its nonzeros in the dense array was a tenth of preparing a run's problem when each did it.
+_SPARSE: dict[int, tuple] = {}
+
+
+def sparse_basis(B: np.ndarray) -> tuple[csr_array, csr_array]:
+    """(B, Bᵀ) as sparse arrays (two nonzeros a sample), Bᵀ transposed from B's, not found again."""
+    hit = _SPARSE.get(id(B))
+    if hit is not None and hit[0] is B:
+        return hit[1]
+    sparse = csr_array(B)
+    value = (sparse, sparse.T.tocsr())
+    _remember(_SPARSE, B, value)
+    return value
+
+
+def _remember(cache: dict, B: np.ndarray, value: tuple) -> None:
+    """Keep ``value`` for ``B`` (by identity), the oldest of :data:`EIGEN_CACHE` entries dropped."""
+    if len(cache) >= EIGEN_CACHE:
+        # Tolerant of another thread (the dashboard's callbacks) evicting the same entry first.
+        cache.pop(next(iter(cache), None), None)
+    cache[id(B)] = (B, value)
 
 
 def _criterion(y: np.ndarray, B: np.ndarray, X: np.ndarray, restricted: bool):
