@@ -211,3 +211,37 @@ def test_the_position_shift_sorted_once_a_run_equals_the_shift_from_scratch_on_e
             want = direct_shift(b, s, kin.direction, delta) - b
             assert np.nanmax(np.abs(want)) > 0.1 * abs(delta) * abs(scale) or delta == 0
             np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.nanmax(np.abs(b)))
+
+
+@pytest.mark.parametrize("labelling", ["folds", "segments"])
+def test_fits_on_parts_from_per_block_gram_sums_equal_fits_on_the_restricted_problem(problem, labelling):
+    """parts.problem_parts (the consistency checks' training halves and revolution segments, from
+    per-block Gram sums) against Problem.restrict (each part whitened again): the same parameters,
+    errors, χ², offsets and RSS, a per-tooth pinion pattern (whose mean is the offset) and a
+    nonlinear term's tangent included."""
+    from rackqc.pipeline.diagnose.consistency import position_folds, revolution_segments
+    from rackqc.pipeline.diagnose.parts import problem_parts
+
+    product = read_product(DATA / "products" / "RP7-M20.toml")
+    s = problem.terms["rack_bow"].ctx.kinematics.rack_position_mm
+    if labelling == "folds":
+        labels = position_folds(s, product.transverse_pitch_mm)
+        groups = [[1], [0], [0, 1]]          # each training half, and the whole run from both blocks
+    else:
+        labels = revolution_segments(s, product.travel_per_rev_mm)
+        groups = [[k] for k in np.unique(labels)] + [[0, 2]]    # each revolution, and two together
+    runout = problem.terms["pinion_runout"].linearized(np.array([6.0, 40.0]))
+    terms = [problem.terms[n] for n in ("rack_bow", "yoke_friction", "pinion_pitch")] + [runout]
+    parts = problem_parts(problem, labels, groups)
+    for part, group in zip(parts, groups):
+        want = fit_model(problem.restrict(np.isin(labels, group)), terms)
+        got = fit_model(part, terms)
+        for c in want.chi2_by_channel:
+            assert got.chi2_by_channel[c] == pytest.approx(want.chi2_by_channel[c], rel=1e-9)
+            assert got.rss(c) == pytest.approx(want.rss(c), rel=1e-9)
+            assert got.offsets[c] == pytest.approx(want.offsets[c], rel=1e-9, abs=1e-12)
+        for name in want.values:
+            np.testing.assert_allclose(got.values[name], want.values[name], rtol=0,
+                                       atol=1e-8 * np.max(np.abs(want.values[name])))
+            scale = np.sqrt(np.outer(np.diag(want.fits[name].cov), np.diag(want.fits[name].cov))) + 1e-300
+            np.testing.assert_allclose(got.fits[name].cov / scale, want.fits[name].cov / scale, atol=1e-8)

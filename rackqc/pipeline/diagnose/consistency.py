@@ -24,6 +24,7 @@ from scipy.special import chdtri
 from rackqc.pipeline.diagnose.coloured import ColouredNoise, inflation
 from rackqc.pipeline.diagnose.fit import fit_model
 from rackqc.pipeline.diagnose.linalg import pseudo_inverse, scaled_rank
+from rackqc.pipeline.diagnose.parts import problem_parts
 from rackqc.pipeline.diagnose.problem import Problem, Term
 from rackqc.pipeline.diagnose.selection import Selection
 
@@ -61,8 +62,8 @@ def held_out_rms(problem: Problem, terms: Sequence[Term | str], folds: np.ndarra
 
 
 def training_parts(problem: Problem, folds: np.ndarray) -> list[Problem]:
-    """The problem on each fold's training half (fold k is held out of part k)."""
-    return [problem.restrict(folds != k) for k in range(N_FOLDS)]
+    """The problem on each fold's training half (fold k is held out of part k), from per-block Gram sums."""
+    return problem_parts(problem, folds, [[j for j in range(N_FOLDS) if j != k] for k in range(N_FOLDS)])
 
 
 def out_of_sample_gain(problem: Problem, with_: dict[str, float], without: dict[str, float],
@@ -188,7 +189,8 @@ def drop_inconsistent(problem: Problem, selection: Selection, segments: np.ndarr
     if not names:
         return selection
     tangent = {n: problem.terms[n].linearized(selection.final.values[n]) for n in kept}
-    fits = [fit_model(problem.restrict(segments == k), [tangent[m] for m in kept]) for k in np.unique(segments)]
+    parts = problem_parts(problem, segments, [[k] for k in np.unique(segments)])
+    fits = [fit_model(part, [tangent[m] for m in kept]) for part in parts]
     notes: dict[str, str] = {}
     for n in names:
         term = problem.terms[n]
