@@ -245,3 +245,19 @@ def test_fits_on_parts_from_per_block_gram_sums_equal_fits_on_the_restricted_pro
                                        atol=1e-8 * np.max(np.abs(want.values[name])))
             scale = np.sqrt(np.outer(np.diag(want.fits[name].cov), np.diag(want.fits[name].cov))) + 1e-300
             np.testing.assert_allclose(got.fits[name].cov / scale, want.fits[name].cov / scale, atol=1e-8)
+
+
+def test_a_nonlinear_terms_tangent_is_made_once_a_point_and_is_the_tangent_at_that_point(problem):
+    """Term.linearized keeps one tangent a point (the selection, its confirmation and the checks share
+    its Gram vectors); at another point it is that point's tangent."""
+    runout = problem.terms["pinion_runout"]
+    at = np.array([6.0, 40.0])
+    first = runout.linearized(at)
+    assert runout.linearized(at.copy()) is first
+    other = runout.linearized(np.array([6.0, 130.0]))
+    assert other is not first
+    for values in (np.array([6.0, 130.0]), np.array([6.1, 130.2])):
+        exact = runout.contribution(values)["yoke_position"]
+        np.testing.assert_allclose(other.contribution(values)["yoke_position"], exact, atol=0.05)
+    np.testing.assert_allclose(other.contribution(np.array([6.0, 130.0]))["yoke_position"],
+                               runout.contribution(np.array([6.0, 130.0]))["yoke_position"], atol=1e-9)

@@ -111,11 +111,20 @@ class Term:
         if self.linear:
             return self
         values = np.asarray(values, dtype=float)
-        span = np.where(self.period > 0, self.period, self.upper - self.lower)
-        f0, columns = _tangent(self.effect, self.ctx, values, 1e-6 * span, self.channels)
-        intercept = {c: f0[c] - columns[c] @ values for c in self.channels}
-        return Term(self.effect, self.ctx, self.channels, linear=True, intercept=intercept, columns=columns,
-                    tangent_of=self)
+        # One tangent a point: the selection's next step, its confirmation and the three consistency
+        # checks linearize at the same fit, and a Term they share is one set of Gram vectors, not five.
+        key = values.tobytes()
+        if key not in self._tangents:
+            span = np.where(self.period > 0, self.period, self.upper - self.lower)
+            f0, columns = _tangent(self.effect, self.ctx, values, 1e-6 * span, self.channels)
+            intercept = {c: f0[c] - columns[c] @ values for c in self.channels}
+            self._tangents[key] = Term(self.effect, self.ctx, self.channels, linear=True, intercept=intercept,
+                                       columns=columns, tangent_of=self)
+        return self._tangents[key]
+
+    @cached_property
+    def _tangents(self) -> dict:
+        return {}
 
     def contribution(self, values: np.ndarray) -> dict[str, np.ndarray]:
         """The term's change of each of its channels, all samples of the run."""
