@@ -46,7 +46,7 @@ def held_out_rms(problem: Problem, terms: Sequence[Term | str], folds: np.ndarra
     or names) and the offsets, fitted on the other folds; each fold scored once. ``parts``: the
     problem restricted to each training half, when the caller fits several models on the same folds."""
     terms = [problem.terms[t] if isinstance(t, str) else t for t in terms]
-    parts = parts or training_parts(problem, folds)
+    parts = parts or training_parts(problem, folds, by_blocks=all(t.linear for t in terms))
     squares = {c: 0.0 for c in problem.channels}
     for k in range(N_FOLDS):
         fit = fit_model(parts[k], terms)
@@ -61,8 +61,12 @@ def held_out_rms(problem: Problem, terms: Sequence[Term | str], folds: np.ndarra
     return {c: float(np.sqrt(squares[c] / ch.n)) for c, ch in problem.channels.items()}
 
 
-def training_parts(problem: Problem, folds: np.ndarray) -> list[Problem]:
-    """The problem on each fold's training half (fold k is held out of part k), from per-block Gram sums."""
+def training_parts(problem: Problem, folds: np.ndarray, by_blocks: bool = True) -> list[Problem]:
+    """The problem on each fold's training half (fold k is held out of part k): from per-block Gram sums
+    (linear terms only, as the checks fit them), or (``by_blocks`` false) each half whitened anew, which
+    also fits nonlinear terms (``validation.out_of_sample_error``)."""
+    if not by_blocks:
+        return [problem.restrict(folds != k) for k in range(N_FOLDS)]
     return problem_parts(problem, folds, [[j for j in range(N_FOLDS) if j != k] for k in range(N_FOLDS)])
 
 
