@@ -171,3 +171,93 @@ def test_the_periodic_lines_trials_at_once_equal_one_lstsq_fit_per_trial():
     assert best == int(np.argmax(each))
     assert explained == pytest.approx(max(each), rel=1e-9)
     assert trials[best] == pytest.approx(1.37, abs=0.02)
+
+
+def direct_shift(values, s, direction, delta_mm):
+    """b(s + δ) within each stroke, from scratch: sort the stroke, interpolate, extend by the end slopes."""
+    out = np.array(values, float)
+    edges = np.flatnonzero(np.diff(direction) != 0) + 1
+    for part in np.split(np.arange(len(values)), edges):
+        ok = part[np.isfinite(out[part])]
+        x, y = s[ok], out[ok]
+        order = np.argsort(x)
+        x, y = x[order], y[order]
+        t = s[part] + delta_mm
+        v = np.interp(t, x, y)
+        v = np.where(t < x[0], y[0] + (t - x[0]) * (y[1] - y[0]) / (x[1] - x[0]), v)
+        v = np.where(t > x[-1], y[-1] + (t - x[-1]) * (y[-1] - y[-2]) / (x[-1] - x[-2]), v)
+        out[part] = np.where(np.isfinite(out[part]), v, out[part])
+    return out
+
+
+def test_the_position_shift_sorted_once_a_run_equals_the_shift_from_scratch_on_each_run():
+    """The ``position_shift`` term sorts a run's strokes once (model_form.StrokeInterpolation); read on
+    a second run (other positions, another baseline, a NaN), it must follow that run, not the first.
+    Shifts inside and beyond a stroke's ends (4 mm: the end slopes)."""
+    from rackqc.pipeline.diagnose.model_form import ModelForm
+
+    product = read_product(DATA / "products" / "RP7-M20.toml")
+    rack = RackGeometry.perfect(product)
+    term = ModelForm("position_shift", "rack_roll")
+    for zero, scale in ((77.0, 1.0), (12.0, -3.0)):
+        kin = Kinematics.rack_drive(product, pinion_zero_deg=zero)
+        kin = Kinematics(kin.time_s, kin.rack_position_mm * (1 + 0.01 * scale), kin.direction, kin.pinion_angle_deg)
+        s = kin.rack_position_mm      # a baseline with kinks, as the model's between tooth spaces
+        b = scale * (np.abs(np.sin(0.2 * s)) + 0.01 * s + 0.1 * kin.direction)
+        b[len(b) // 3] = np.nan
+        ctx = EffectContext(kin, product, rack, {"rack_roll": b})
+        for delta in (-0.7, 0.0, 0.35, 4.0):
+            got = term.contribution(ctx, {"delta": delta})["rack_roll"]
+            want = direct_shift(b, s, kin.direction, delta) - b
+            assert np.nanmax(np.abs(want)) > 0.1 * abs(delta) * abs(scale) or delta == 0
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * np.nanmax(np.abs(b)))
+
+
+@pytest.mark.parametrize("labelling", ["folds", "segments"])
+def test_fits_on_parts_from_per_block_gram_sums_equal_fits_on_the_restricted_problem(problem, labelling):
+    """parts.problem_parts (the consistency checks' training halves and revolution segments, from
+    per-block Gram sums) against Problem.restrict (each part whitened again): the same parameters,
+    errors, χ², offsets and RSS, a per-tooth pinion pattern (whose mean is the offset) and a
+    nonlinear term's tangent included."""
+    from rackqc.pipeline.diagnose.consistency import position_folds, revolution_segments
+    from rackqc.pipeline.diagnose.parts import problem_parts
+
+    product = read_product(DATA / "products" / "RP7-M20.toml")
+    s = problem.terms["rack_bow"].ctx.kinematics.rack_position_mm
+    if labelling == "folds":
+        labels = position_folds(s, product.transverse_pitch_mm)
+        groups = [[1], [0], [0, 1]]          # each training half, and the whole run from both blocks
+    else:
+        labels = revolution_segments(s, product.travel_per_rev_mm)
+        groups = [[k] for k in np.unique(labels)] + [[0, 2]]    # each revolution, and two together
+    runout = problem.terms["pinion_runout"].linearized(np.array([6.0, 40.0]))
+    terms = [problem.terms[n] for n in ("rack_bow", "yoke_friction", "pinion_pitch")] + [runout]
+    parts = problem_parts(problem, labels, groups)
+    for part, group in zip(parts, groups):
+        want = fit_model(problem.restrict(np.isin(labels, group)), terms)
+        got = fit_model(part, terms)
+        for c in want.chi2_by_channel:
+            assert got.chi2_by_channel[c] == pytest.approx(want.chi2_by_channel[c], rel=1e-9)
+            assert got.rss(c) == pytest.approx(want.rss(c), rel=1e-9)
+            assert got.offsets[c] == pytest.approx(want.offsets[c], rel=1e-9, abs=1e-12)
+        for name in want.values:
+            np.testing.assert_allclose(got.values[name], want.values[name], rtol=0,
+                                       atol=1e-8 * np.max(np.abs(want.values[name])))
+            scale = np.sqrt(np.outer(np.diag(want.fits[name].cov), np.diag(want.fits[name].cov))) + 1e-300
+            np.testing.assert_allclose(got.fits[name].cov / scale, want.fits[name].cov / scale, atol=1e-8)
+
+
+def test_a_nonlinear_terms_tangent_is_made_once_a_point_and_is_the_tangent_at_that_point(problem):
+    """Term.linearized keeps one tangent a point (the selection, its confirmation and the checks share
+    its Gram vectors); at another point it is that point's tangent."""
+    runout = problem.terms["pinion_runout"]
+    at = np.array([6.0, 40.0])
+    first = runout.linearized(at)
+    assert runout.linearized(at.copy()) is first
+    other = runout.linearized(np.array([6.0, 130.0]))
+    assert other is not first
+    for values in (np.array([6.0, 130.0]), np.array([6.1, 130.2])):
+        exact = runout.contribution(values)["yoke_position"]
+        np.testing.assert_allclose(other.contribution(values)["yoke_position"], exact, atol=0.05)
+    np.testing.assert_allclose(other.contribution(np.array([6.0, 130.0]))["yoke_position"],
+                               runout.contribution(np.array([6.0, 130.0]))["yoke_position"], atol=1e-9)

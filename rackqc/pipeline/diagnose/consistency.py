@@ -24,6 +24,7 @@ from scipy.special import chdtri
 from rackqc.pipeline.diagnose.coloured import ColouredNoise, inflation
 from rackqc.pipeline.diagnose.fit import fit_model
 from rackqc.pipeline.diagnose.linalg import pseudo_inverse, scaled_rank
+from rackqc.pipeline.diagnose.parts import problem_parts
 from rackqc.pipeline.diagnose.problem import Problem, Term
 from rackqc.pipeline.diagnose.selection import Selection
 
@@ -45,7 +46,7 @@ def held_out_rms(problem: Problem, terms: Sequence[Term | str], folds: np.ndarra
     or names) and the offsets, fitted on the other folds; each fold scored once. ``parts``: the
     problem restricted to each training half, when the caller fits several models on the same folds."""
     terms = [problem.terms[t] if isinstance(t, str) else t for t in terms]
-    parts = parts or training_parts(problem, folds)
+    parts = parts or training_parts(problem, folds, by_blocks=all(t.linear for t in terms))
     squares = {c: 0.0 for c in problem.channels}
     for k in range(N_FOLDS):
         fit = fit_model(parts[k], terms)
@@ -60,9 +61,13 @@ def held_out_rms(problem: Problem, terms: Sequence[Term | str], folds: np.ndarra
     return {c: float(np.sqrt(squares[c] / ch.n)) for c, ch in problem.channels.items()}
 
 
-def training_parts(problem: Problem, folds: np.ndarray) -> list[Problem]:
-    """The problem on each fold's training half (fold k is held out of part k)."""
-    return [problem.restrict(folds != k) for k in range(N_FOLDS)]
+def training_parts(problem: Problem, folds: np.ndarray, by_blocks: bool = True) -> list[Problem]:
+    """The problem on each fold's training half (fold k is held out of part k): from per-block Gram sums
+    (linear terms only, as the checks fit them), or (``by_blocks`` false) each half whitened anew, which
+    also fits nonlinear terms (``validation.out_of_sample_error``)."""
+    if not by_blocks:
+        return [problem.restrict(folds != k) for k in range(N_FOLDS)]
+    return problem_parts(problem, folds, [[j for j in range(N_FOLDS) if j != k] for k in range(N_FOLDS)])
 
 
 def out_of_sample_gain(problem: Problem, with_: dict[str, float], without: dict[str, float],
@@ -188,7 +193,8 @@ def drop_inconsistent(problem: Problem, selection: Selection, segments: np.ndarr
     if not names:
         return selection
     tangent = {n: problem.terms[n].linearized(selection.final.values[n]) for n in kept}
-    fits = [fit_model(problem.restrict(segments == k), [tangent[m] for m in kept]) for k in np.unique(segments)]
+    parts = problem_parts(problem, segments, [[k] for k in np.unique(segments)])
+    fits = [fit_model(part, [tangent[m] for m in kept]) for part in parts]
     notes: dict[str, str] = {}
     for n in names:
         term = problem.terms[n]
