@@ -15,8 +15,9 @@ exits after one command:
   module's namespace and collects what that frees, 0.1–0.3 s after a diagnosis. :func:`leave` runs
   the exit handlers (``atexit``: temporary folders, logging, Dask), flushes the console and then ends
   the process with ``os._exit``, so the operating system frees the memory at once. It does so only
-  when no other non-daemon thread is alive (a thread pool's workers, the dashboard's server): then it
-  exits as Python normally does, waiting for them.
+  when no other non-daemon thread is alive (a thread pool's workers, the dashboard's server) and no
+  profiler, coverage tool or debugger is attached (``python -m cProfile -m rackqc.cli`` writes its
+  statistics after the command returns): then it exits as Python normally does.
 
 Measured in ``benchmarks/bench_cli.py`` (docs/performance.md, "The command line").
 """
@@ -43,8 +44,8 @@ def start() -> None:
 def leave(code: int) -> NoReturn:
     """End the process with ``code``: the exit handlers, the console flushed, no module teardown."""
     others = [t for t in threading.enumerate() if t is not threading.main_thread() and not t.daemon]
-    if any(t.is_alive() for t in others):
-        sys.exit(code)
+    if any(t.is_alive() for t in others) or sys.getprofile() or sys.gettrace():
+        sys.exit(code)                # as Python exits; a profiler, coverage or debugger writes its results then
     atexit._run_exitfuncs()           # what sys.exit would run first (tempfile, logging, Dask, ...)
     for stream in (sys.stdout, sys.stderr):
         try:

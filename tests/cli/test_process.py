@@ -46,3 +46,14 @@ def test_leave_waits_for_a_worker_thread_as_python_does(tmp_path):
 def process_threshold() -> int:
     from rackqc.cli.process import YOUNG_THRESHOLD
     return YOUNG_THRESHOLD
+
+
+def test_leave_exits_as_python_does_under_a_profiler(tmp_path):
+    """``python -m cProfile -m rackqc.cli ...`` must still write its statistics at exit."""
+    script = tmp_path / "leave.py"
+    script.write_text("from rackqc.cli import process\nprocess.leave(0)\n", encoding="utf-8")
+    stats = tmp_path / "leave.prof"
+    done = subprocess.run([sys.executable, "-m", "cProfile", "-o", str(stats), str(script)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0, done.stderr
+    assert stats.stat().st_size > 0
