@@ -32,7 +32,12 @@ UNITS_KEY = b"rackqc.units"
 PREDICTIONS_DIR = "predictions"
 # Dictionary encoding never pays on measured floats (every value differs) and costs half
 # the write time; runs are found by their folder, so column statistics buy nothing either.
-WRITE_OPTIONS = {"use_dictionary": False, "write_statistics": False, "compression": "snappy"}
+# LZ4 with the floats' bytes split by significance (BYTE_STREAM_SPLIT, applied per float
+# column in _encode) measured smaller (158 against 175 kB a rack-drive run), cheaper to
+# encode (0.54 against 0.64 ms) and to read (0.39 against 0.61 ms) than snappy
+# (docs/performance.md, "Bench-log readers"); stores written with snappy read as before,
+# the codec is per column chunk.
+WRITE_OPTIONS = {"use_dictionary": False, "write_statistics": False, "compression": "lz4"}
 INDEX_COLUMNS = ("stroke", "direction")
 REQUIRED_COLUMNS = ("time", *INDEX_COLUMNS)
 RUN_KEY_COLUMN = "run_key"
@@ -66,28 +71,31 @@ class SeriesStore:
         replaces may be one a committed row points at, so the new content reaches the disk before
         the rename all the same: a power cut leaves the old file or the new one, never an empty one.
         """
-        table = to_table(data)
         relative = f"gear_set={_safe(gear_set_serial)}/{_safe(run_key)}.parquet"
-        final = self.root / relative
-        final.parent.mkdir(parents=True, exist_ok=True)
+        # Encoded whole before any file exists: a run that cannot be encoded leaves nothing behind.
+        payload = _encode(to_table(data))
+        folder = os.path.join(self.root, f"gear_set={gear_set_serial}")
+        final = os.path.join(self.root, relative)
+        os.makedirs(folder, exist_ok=True)
 
         # Same folder as the target, so os.replace is a rename on one file system: readers see
         # the old file or the whole new one, and a crash leaves at most a hidden temp file.
-        fd, tmp = tempfile.mkstemp(dir=final.parent, prefix=f".{final.stem}.", suffix=_TEMP_SUFFIX)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{run_key}.", suffix=_TEMP_SUFFIX)
         try:
-            with os.fdopen(fd, "wb") as f:
+            try:
                 # mkstemp makes the file private (0600); the dashboard may run as another user.
-                os.fchmod(f.fileno(), 0o644)
-                pq.write_table(table, f, **WRITE_OPTIONS)
-                if durable or final.exists():
-                    f.flush()
-                    os.fsync(f.fileno())
+                os.fchmod(fd, 0o644)
+                _write_all(fd, payload)
+                if durable or os.path.exists(final):
+                    os.fsync(fd)
+            finally:
+                os.close(fd)
             os.replace(tmp, final)
         except BaseException:
             Path(tmp).unlink(missing_ok=True)
             raise
         if durable:
-            _fsync_dir(final.parent)
+            _fsync_dir(Path(folder))
         return relative
 
     def sync(self) -> None:
@@ -189,12 +197,34 @@ def to_table(data: pd.DataFrame | pa.Table | Mapping) -> pa.Table:
         array = column(f.name)
         if not f.nullable and array.null_count:
             raise ValueError(f"bench series column {f.name!r} has {array.null_count} missing values")
+        if array.type == f.type:          # float64 samples from the readers: nothing to cast, nothing to check
+            arrays.append(array)
+            continue
         try:
             # safe=True: a stroke of 300 or a direction of 0.5 is an error, not a wrapped or truncated number.
             arrays.append(array.cast(f.type, safe=True))
         except (pa.ArrowInvalid, pa.ArrowNotImplementedError) as exc:
             raise ValueError(f"bench series column {f.name!r} is not {f.type}: {exc}") from exc
     return pa.Table.from_arrays(arrays, schema=schema)
+
+
+def _encode(table: pa.Table) -> pa.Buffer:
+    """The Parquet bytes of a run, in memory.
+
+    Encoding into an Arrow buffer and writing it with one system call cost 0.4 ms a run less
+    than letting pyarrow write its pages one by one through a Python file object.
+    """
+    floats = [f.name for f in table.schema if pa.types.is_floating(f.type)]
+    sink = pa.BufferOutputStream()
+    pq.write_table(table, sink, use_byte_stream_split=floats or False, **WRITE_OPTIONS)
+    return sink.getvalue()
+
+
+def _write_all(fd: int, payload) -> None:
+    """All of ``payload`` to ``fd``: a write may take fewer bytes than it was given."""
+    view = memoryview(payload)
+    while view:
+        view = view[os.write(fd, view):]
 
 
 def _read_file(path: Path) -> pa.Table:
