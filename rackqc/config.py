@@ -78,7 +78,7 @@ class Settings:
 
     @classmethod
     def load(cls, data_dir: str | Path | None = None, db: str | None = None) -> Settings:
-        config_file = Path(os.environ.get("RACKQC_CONFIG") or Path.cwd() / CONFIG_FILE)
+        config_file = config_path()
         file = _read_toml(config_file)
 
         if data_dir is None:
@@ -94,6 +94,11 @@ class Settings:
                                                                               config_file),
                    units=_units(file.get("units", {}), config_file),
                    cmm_uncertainty_table=_uncertainty_table(config_file, file.get("cmm_uncertainty", {})))
+
+
+def config_path() -> Path:
+    """The configuration file :meth:`Settings.load` reads: ``RACKQC_CONFIG``, else ``rackqc.toml`` here."""
+    return Path(os.environ.get("RACKQC_CONFIG") or Path.cwd() / CONFIG_FILE)
 
 
 def _settle_s(value, source: Path) -> float:

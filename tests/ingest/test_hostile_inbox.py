@@ -20,7 +20,9 @@ from typer.testing import CliRunner
 
 from rackqc.cli import app
 from rackqc.db import models
+from rackqc.domain.errors import ReadError
 from rackqc.pipeline.faults import InboxRefused
+from rackqc.pipeline.ingest.bench_csv import read_bench_csv
 from rackqc.pipeline.ingest.filing import NAME_MAX
 from rackqc.pipeline.ingest.safety import inbox_lock
 from rackqc.pipeline.stages import run_ingest
@@ -276,6 +278,22 @@ def test_an_allowed_unit_can_be_added_in_the_configuration(tmp_path, db_url, mon
     (_, message), = run_ingest(box, tmp_path / "data", db_url).errors
     # Allowed now, the inch stroke is 1905 mm: beyond any bench (and any rack of the product).
     assert "1905 mm (declared in in) is beyond what a bench measures" in message
+
+
+def test_an_edited_unit_allow_list_counts_from_the_next_file_on(tmp_path, monkeypatch):
+    # The allow-list is parsed once per version of rackqc.toml (bench_common.allowed_units), not
+    # once per file: adding a spelling, and taking it away again, must still be seen at once.
+    config = tmp_path / "rackqc.toml"
+    monkeypatch.setenv("RACKQC_CONFIG", str(config))
+    inch = hostile("inch_stroke.csv", tmp_path / "corpus")
+    with pytest.raises(ReadError, match="unit 'in' is not in the allow-list"):
+        read_bench_csv(inch)
+    config.write_text('[units]\nmm = ["in"]\n')
+    with pytest.raises(ReadError, match="1905 mm \\(declared in in\\) is beyond what a bench measures"):
+        read_bench_csv(inch)
+    config.unlink()
+    with pytest.raises(ReadError, match="unit 'in' is not in the allow-list"):
+        read_bench_csv(inch)
 
 
 def test_an_unknown_characteristic_is_a_warning_in_the_summary_and_the_log(tmp_path, db_url):

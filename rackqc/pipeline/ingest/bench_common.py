@@ -8,6 +8,7 @@ CSV and a TDMS file breaking the same rule get the same message.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from collections.abc import Callable, Iterable, Mapping
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from rackqc.config import Settings
+from rackqc.config import Settings, config_path
 from rackqc.domain.channels import BENCH_TESTS, CHANNEL_UNITS, CHANNELS
 from rackqc.domain.errors import ReadError
 from rackqc.domain.limits import RATE_TOLERANCE, first_implausible, implausible, implausible_time
@@ -169,7 +170,7 @@ def finish_run(meta: BenchMeta, extra: dict[str, str], values: Mapping[str, np.n
         raise ReadError(path, where, f"the data end after {n} sample(s)",
                         f"at least {MIN_SAMPLES} samples")
     data = {}
-    allowed = Settings.load().units        # the allow-list of rackqc.toml, read where the file is read
+    allowed = allowed_units()
     for channel in CHANNEL_UNITS:   # canonical column order
         if channel in values:
             data[channel] = to_canonical(values[channel], units[channel], channel, path,
@@ -194,6 +195,27 @@ def finish_run(meta: BenchMeta, extra: dict[str, str], values: Mapping[str, np.n
     # frame; the others are the run's own, so they need no copy.
     data = {c: v if v.flags.writeable else v.copy() for c, v in data.items()}
     return BenchRun(meta=meta, columns=data, source=str(path), extra=extra)
+
+
+def allowed_units() -> dict[str, tuple[str, ...]]:
+    """The unit allow-list of rackqc.toml (``Settings.units``), read again only when the file changes.
+
+    Read where the bench file is read, so an edited ``[units]`` counts from the next file on; but
+    parsed once per version of the file (path, inode, size, mtime), not once per bench file: loading
+    the settings was a tenth of the checks' cost.
+    """
+    path = config_path()
+    try:
+        info = path.stat()
+        version = (str(path), info.st_ino, info.st_size, info.st_mtime_ns)
+    except OSError:
+        version = (str(path), None, None, None)           # no file: the defaults
+    return _units_of(version)
+
+
+@functools.lru_cache(maxsize=4)
+def _units_of(version: tuple) -> dict[str, tuple[str, ...]]:
+    return Settings.load().units
 
 
 def _check_plausible(values: np.ndarray, path, line_offset, channel: str, unit: str) -> None:

@@ -7,6 +7,7 @@ built (there is no time channel).
 
 from __future__ import annotations
 
+import io
 import math
 import struct
 from dataclasses import replace
@@ -40,11 +41,15 @@ def read_bench_tdms(path: str | Path) -> BenchRun:
     contract, or saying that the file is not a complete TDMS file.
     """
     path = Path(path)
+    # The bytes are read once: the completeness check and npTDMS work on the same buffer. From a
+    # buffer npTDMS reads the metadata from the file itself, never from a .tdms_index beside it
+    # (a copy that may be stale: the data file is what is stored).
+    raw = path.read_bytes()
     # npTDMS reads a truncated file without complaint (it only logs), so
     # completeness is checked first, from the segment lead-ins.
-    _check_complete(path)
+    _check_complete(raw, path)
     try:
-        tdms = TdmsFile.read(path)
+        tdms = TdmsFile.read(io.BytesIO(raw))
     except Exception as exc:   # npTDMS raises many types on corrupt bytes
         raise ReadError(path, "file", f"not a complete TDMS file ({exc})",
                         "a TDMS file as NI writes it") from None
@@ -61,33 +66,31 @@ def read_bench_tdms(path: str | Path) -> BenchRun:
     return finish_run(meta, extra, values, units, path, names=TDMS_NAMES)
 
 
-def _check_complete(path: Path) -> None:
-    """Raise ReadError unless the file is a whole number of closed TDMS segments.
+def _check_complete(raw: bytes, path: Path) -> None:
+    """Raise ReadError unless ``raw`` (the file's bytes) is a whole number of closed TDMS segments.
 
-    Only the 28-byte lead-in of each segment is read, so this costs next to
+    Only the 28-byte lead-in of each segment is looked at, so this costs next to
     nothing even for long recordings.
     """
-    size = path.stat().st_size
+    size = len(raw)
     pos = segment = 0
-    with open(path, "rb") as f:
-        while pos < size or segment == 0:
-            where = f"segment {segment} at byte {pos}"
-            f.seek(pos)
-            lead_in = f.read(_LEAD_IN)
-            if len(lead_in) < _LEAD_IN:
-                _incomplete(path, where, f"the file ends after {size} bytes, inside the lead-in")
-            if lead_in[:4] != _TAG:
-                _incomplete(path, where, f"the segment starts with {lead_in[:4]!r}, not {_TAG!r}")
-            toc, = struct.unpack_from("<I", lead_in, 4)
-            order = ">" if toc & _TOC_BIG_ENDIAN else "<"
-            next_offset, = struct.unpack_from(order + "Q", lead_in, 12)
-            if next_offset == _UNCLOSED:
-                _incomplete(path, where, "the segment was never closed by its writer")
-            end = pos + _LEAD_IN + next_offset
-            if end > size:
-                _incomplete(path, where, f"the file ends after {size} bytes, inside the "
-                            f"segment, which ends at byte {end}")
-            pos, segment = end, segment + 1
+    while pos < size or segment == 0:
+        where = f"segment {segment} at byte {pos}"
+        lead_in = raw[pos:pos + _LEAD_IN]
+        if len(lead_in) < _LEAD_IN:
+            _incomplete(path, where, f"the file ends after {size} bytes, inside the lead-in")
+        if lead_in[:4] != _TAG:
+            _incomplete(path, where, f"the segment starts with {lead_in[:4]!r}, not {_TAG!r}")
+        toc, = struct.unpack_from("<I", lead_in, 4)
+        order = ">" if toc & _TOC_BIG_ENDIAN else "<"
+        next_offset, = struct.unpack_from(order + "Q", lead_in, 12)
+        if next_offset == _UNCLOSED:
+            _incomplete(path, where, "the segment was never closed by its writer")
+        end = pos + _LEAD_IN + next_offset
+        if end > size:
+            _incomplete(path, where, f"the file ends after {size} bytes, inside the "
+                        f"segment, which ends at byte {end}")
+        pos, segment = end, segment + 1
 
 
 def _check_utf8(tdms: TdmsFile, path: Path) -> None:
