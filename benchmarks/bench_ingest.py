@@ -7,7 +7,8 @@ ingestion of its bench logs (read, check, Parquet, SQL, archive) against the
 bare library reads of the same files, measured side by side in this run. The
 limit (issue 15) is a ratio of 1.5. Also prints DFQ racks per second, and
 the CPU time beside the wall time, of this process (the single database writer)
-and of the reader processes (sampled): on a shared machine the wall time says
+and of the reader processes (sampled, less what the forkserver had spent before the
+timed run): on a shared machine the wall time says
 as much about the neighbours as about the code, the CPU times do not. With
 ``--workers 1`` this process does all of the work. ``--profile`` runs the timed
 ingestion under cProfile on the CPU clock and prints where the time went (with
@@ -87,6 +88,11 @@ def main() -> None:
                 for child in me.children():
                     sample_tree(child, workers_cpu)
 
+        # The forkserver, started by the untimed ingest above, is alive already and has spent its
+        # imports' CPU (1-2 s): only what each process spends from here on is the timed run's.
+        before: dict[int, float] = {}
+        for child in me.children():
+            sample_tree(child, before)
         watcher = threading.Thread(target=watch, daemon=True)
         watcher.start()
         start, cpu = time.perf_counter(), time.process_time()
@@ -98,7 +104,7 @@ def main() -> None:
         ingest, ingest_cpu = time.perf_counter() - start, time.process_time() - cpu
         done.set()
         watcher.join()
-        readers_cpu = sum(workers_cpu.values())
+        readers_cpu = sum(seconds - before.get(pid, 0.0) for pid, seconds in workers_cpu.items())
         assert summary.counts["ingested"] == len(files), summary.counts
 
         ratio = ingest / bare
@@ -110,6 +116,8 @@ def main() -> None:
               f"{readers_cpu * 1e3 / n:.2f} ms, sampled; both {(ingest_cpu + readers_cpu) / bare_cpu:.2f}× the bare CPU)")
         print(f"ratio {ratio:.2f} (limit {LIMIT}) -> {'within' if ratio <= LIMIT else 'OVER'} the limit")
         print(f"DFQ reader: {dfq_rate:.0f} racks per second ({racks} racks in {len(dfq)} files)")
+        print(f"(not counted: {sum(before.values()):.2f} s CPU the processes already alive had spent before the "
+              f"timed run, the forkserver's imports)")
         if profile:
             pstats.Stats(profile).sort_stats("cumulative").print_stats(r"(pipeline|db)/.*\.py", 25)
     finally:

@@ -20,7 +20,7 @@ import numpy as np
 from rackqc.config import Settings, config_path
 from rackqc.domain.channels import BENCH_TESTS, CHANNEL_UNITS, CHANNELS
 from rackqc.domain.errors import ReadError
-from rackqc.domain.limits import RATE_TOLERANCE, first_implausible, implausible, implausible_time
+from rackqc.domain.limits import MAX_MAGNITUDE, RATE_TOLERANCE, first_implausible, implausible, implausible_time
 from rackqc.domain.records import BenchMeta, BenchRun
 from rackqc.pipeline.ingest.strokes import channel_location, sample_location, split_strokes, unwrap_pinion_angle
 from rackqc.pipeline.ingest.units import to_canonical
@@ -175,10 +175,10 @@ def finish_run(meta: BenchMeta, extra: dict[str, str], values: Mapping[str, np.n
         if channel in values:
             data[channel] = to_canonical(values[channel], units[channel], channel, path,
                                          where=channel_location(names[channel], line_offset), allowed=allowed)
-            _check_plausible(data[channel], path, line_offset, names[channel], CHANNEL_UNITS[channel])
-            _check_bench_range(data[channel], path, line_offset, names[channel], channel, units[channel])
-    _check_increasing(data["time"], path, line_offset, names["time"])
-    _check_rate(data["time"], meta.sample_rate_hz, path, line_offset, names["time"])
+            _check_values(data[channel], path, line_offset, names[channel], channel, units[channel])
+    step_s = np.diff(data["time"])
+    _check_increasing(data["time"], step_s, path, line_offset, names["time"])
+    _check_rate(step_s, meta.sample_rate_hz, path, line_offset, names["time"])
     if "pinion_angle" in data:
         data["pinion_angle"] = unwrap_pinion_angle(data["pinion_angle"])
     stroke, direction = split_strokes(data["rack_position"], path, line_offset,
@@ -218,6 +218,22 @@ def _units_of(version: tuple) -> dict[str, tuple[str, ...]]:
     return Settings.load().units
 
 
+def _check_values(values: np.ndarray, path, line_offset, name: str, channel: str, unit: str) -> None:
+    """Every sample finite, plausible and within the bench's range.
+
+    A good channel (nearly every one) costs one minimum and one maximum; only a channel that
+    fails is searched again, by the two checks that name the sample and what was expected.
+    """
+    if values.size == 0:
+        return
+    limit = CHANNELS[channel].bench_range
+    bound = MAX_MAGNITUDE if limit is None else min(limit, MAX_MAGNITUDE)
+    if -bound <= values.min() and values.max() <= bound:     # NaN fails both comparisons
+        return
+    _check_plausible(values, path, line_offset, name, CHANNEL_UNITS[channel])
+    _check_bench_range(values, path, line_offset, name, channel, unit)
+
+
 def _check_plausible(values: np.ndarray, path, line_offset, channel: str, unit: str) -> None:
     i = first_implausible(values)
     if i is not None:
@@ -237,21 +253,20 @@ def _check_bench_range(values: np.ndarray, path, line_offset, name: str, channel
                         f"|{CHANNELS[channel].label}| ≤ {limit:g} {symbol}: is the column's unit right?")
 
 
-def _check_rate(time: np.ndarray, rate_hz: float | None, path, line_offset, name: str) -> None:
-    """The header's sample rate against the time column's: time in ms labelled s differ by 1000."""
+def _check_rate(step_s: np.ndarray, rate_hz: float | None, path, line_offset, name: str) -> None:
+    """The header's sample rate against the time column's steps (s): time in ms labelled s differ by 1000."""
     if rate_hz is None:
         return
-    measured_hz = 1.0 / float(np.median(np.diff(time)))
+    measured_hz = 1.0 / float(np.median(step_s))
     if abs(measured_hz - rate_hz) > RATE_TOLERANCE * rate_hz:
         raise ReadError(path, channel_location(name, line_offset),
                         f"the samples are {measured_hz:.6g} Hz apart, the header says sample_rate_hz {rate_hz:g}",
                         f"a time column in s at the header's rate (±{RATE_TOLERANCE:.0%})")
 
 
-def _check_increasing(time: np.ndarray, path, line_offset, channel: str) -> None:
-    step = np.diff(time)
-    if step.min() <= 0:
-        i = int(np.argmax(step <= 0)) + 1
+def _check_increasing(time: np.ndarray, step_s: np.ndarray, path, line_offset, channel: str) -> None:
+    if step_s.min() <= 0:
+        i = int(np.argmax(step_s <= 0)) + 1
         raise ReadError(path, sample_location(i, line_offset, channel),
                         f"time {time[i]:g} s does not follow {time[i - 1]:g} s",
                         "strictly increasing time")
