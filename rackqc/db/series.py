@@ -32,12 +32,12 @@ UNITS_KEY = b"rackqc.units"
 PREDICTIONS_DIR = "predictions"
 # Dictionary encoding never pays on measured floats (every value differs) and costs half
 # the write time; runs are found by their folder, so column statistics buy nothing either.
-# LZ4 with the floats' bytes split by significance (BYTE_STREAM_SPLIT, applied per float
-# column in _encode) measured smaller (158 against 175 kB a rack-drive run), cheaper to
-# encode (0.54 against 0.64 ms) and to read (0.39 against 0.61 ms) than snappy
-# (docs/performance.md, "Bench-log readers"); stores written with snappy read as before,
-# the codec is per column chunk.
-WRITE_OPTIONS = {"use_dictionary": False, "write_statistics": False, "compression": "lz4"}
+# LZ4 (the format's LZ4_RAW codec) with the floats' bytes split by significance
+# (BYTE_STREAM_SPLIT, per float column in _encode) measured smaller than snappy (106 against
+# 136 kB a run), cheaper to write (1.00 against 1.11 ms) and to read (docs/performance.md,
+# "The bench-log readers' CPU"); stores written with snappy read as before: the codec and
+# the encoding are per column chunk.
+WRITE_OPTIONS = {"use_dictionary": False, "write_statistics": False, "compression": "lz4_raw"}
 INDEX_COLUMNS = ("stroke", "direction")
 REQUIRED_COLUMNS = ("time", *INDEX_COLUMNS)
 RUN_KEY_COLUMN = "run_key"
@@ -45,6 +45,8 @@ RUN_KEY_COLUMN = "run_key"
 # Serials and run keys become folder and file names: no separators, no leading dot
 # (pyarrow and our own listing skip dot files, which is how temp files stay invisible).
 _SAFE_NAME = re.compile(r"[A-Za-z0-9_\-][A-Za-z0-9_.\-]*")
+# A run file as write_run names it, relative to the store: gear_set=<serial>/<run key>.parquet.
+_RUN_PATH = re.compile(rf"gear_set={_SAFE_NAME.pattern}/{_SAFE_NAME.pattern}\.parquet")
 # A write's temp file: ".<run key>.<mkstemp's random letters>.tmp", beside its target.
 _TEMP_SUFFIX = ".tmp"
 _TEMP_NAME = re.compile(rf"\.{_SAFE_NAME.pattern}\.[a-z0-9_]+{re.escape(_TEMP_SUFFIX)}")
@@ -124,6 +126,11 @@ class SeriesStore:
         return removed
 
     def exists(self, relative_path: str) -> bool:
+        """Whether the run file is there. A path in the store's own layout (what :meth:`write_run`
+        returns: safe names, no ``..``) cannot leave the store, so it is only looked up; the database
+        writer asks this of every bench file, and resolving the path cost it a stat per folder level."""
+        if _RUN_PATH.fullmatch(relative_path):
+            return os.path.exists(os.path.join(self.root, relative_path))
         return self._resolve(relative_path).exists()
 
     def read_run(self, relative_path: str) -> pd.DataFrame:

@@ -199,3 +199,17 @@ def test_a_write_that_is_not_durable_flushes_only_a_file_it_replaces(store, monk
     names = [Path(p).name for p in flushed]
     assert len(names) == 2 and names[0].startswith(".rack_drive_b.") and names[1] == "gear_set=GS1"   # durable
     assert len(store.read_run(path)) == 20
+
+
+def test_exists_looks_up_own_run_paths_and_refuses_others_outside(store, tmp_path):
+    # Run paths in the store's layout are only looked up (the writer asks for every bench file);
+    # anything else still goes through the resolving check.
+    path = store.write_run("GS1", "rack_drive_a", bench_frame(10))
+    assert store.exists(path)
+    store.remove(path)
+    assert not store.exists(path)
+    (tmp_path / "outside.parquet").write_bytes(b"PAR1")
+    with pytest.raises(ValueError, match="outside"):
+        store.exists("../outside.parquet")
+    with pytest.raises(ValueError, match="outside"):
+        store.exists("gear_set=GS1/../../outside.parquet")
