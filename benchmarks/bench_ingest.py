@@ -1,6 +1,6 @@
 """Ingest speed: bench logs against reading the same files with pyarrow / npTDMS alone.
 
-    python benchmarks/bench_ingest.py [--sets 100] [--workers N] [--profile]
+    python benchmarks/bench_ingest.py [--sets 100] [--workers N] [--profile] [--steps] [--codecs]
 
 Generates a plant, ingests its product and CMM files, then times the
 ingestion of its bench logs (read, check, Parquet, SQL, archive) against the
@@ -12,7 +12,10 @@ timed run): on a shared machine the wall time says
 as much about the neighbours as about the code, the CPU times do not. With
 ``--workers 1`` this process does all of the work. ``--profile`` runs the timed
 ingestion under cProfile on the CPU clock and prints where the time went (with
-``--workers 1``, so that the readers run in this process).
+``--workers 1``, so that the readers run in this process). ``--steps`` then times each
+step of a reader process on the same files in this process, without a profiler (cProfile
+inflates the many small Python calls of the checks two- to threefold and does not see
+pyarrow's threads).
 """
 
 from __future__ import annotations
@@ -39,6 +42,9 @@ from bench_nightly import sample_tree
 
 LIMIT = 1.5
 
+#: Passes over the files for ``--steps``; each step's figure is its fastest pass (the others were slowed by neighbours).
+STEP_PASSES = 3
+
 
 def bare_read_seconds(files: list[Path]) -> tuple[float, float]:
     """Wall and CPU seconds of pyarrow's CSV reader (past the '#' header) and npTDMS, nothing else."""
@@ -53,11 +59,105 @@ def bare_read_seconds(files: list[Path]) -> tuple[float, float]:
     return time.perf_counter() - start, time.process_time() - cpu
 
 
+def reader_steps(files: list[Path], scratch: Path) -> dict[str, float]:
+    """CPU ms a file of each step a bench reader process takes, in this process, without a profiler.
+
+    The fastest of STEP_PASSES passes per step. "read and check" is the reader registry's read
+    (parse, header and contract checks, units, strokes); the Parquet steps are those of
+    ``SeriesStore.write_run`` taken apart (to_table, encoding into memory, the file's creation,
+    write and rename); statistics are the run's SQL row (``write.bench_values``).
+    """
+    from rackqc.db import series
+    from rackqc.pipeline.ingest import write as store
+    from rackqc.pipeline.ingest.readers import registry
+
+    reader = registry()
+    runs = [reader.for_name(p.name).read(p) for p in files]
+    tables = [series.to_table(r.columns) for r in runs]
+    payloads = [series._encode(t) for t in tables]
+
+    def best(step, items) -> float:
+        fastest = float("inf")
+        for k in range(STEP_PASSES):
+            cpu = time.process_time()
+            for i, item in enumerate(items):
+                step(k, i, item)
+            fastest = min(fastest, time.process_time() - cpu)
+        return fastest * 1e3 / len(items)
+
+    def write_file(k, i, payload) -> None:      # write_run's file handling, on bytes encoded already
+        folder = scratch / f"pass{k}" / f"gear_set={i}"
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".run.", suffix=".tmp")
+        os.fchmod(fd, 0o644)
+        series._write_all(fd, payload)
+        os.close(fd)
+        os.replace(tmp, folder / "run.parquet")
+
+    csv = [p for p in files if p.suffix == ".csv"]
+    tdms = [p for p in files if p.suffix == ".tdms"]
+    return {
+        f"bare read, CSV ({len(csv)} files)": best(lambda k, i, p: bare_read_seconds([p]), csv),
+        "read and check, CSV": best(lambda k, i, p: reader.for_name(p.name).read(p), csv),
+        f"bare read, TDMS ({len(tdms)} files)": best(lambda k, i, p: bare_read_seconds([p]), tdms),
+        "read and check, TDMS": best(lambda k, i, p: reader.for_name(p.name).read(p), tdms),
+        "to_table": best(lambda k, i, r: series.to_table(r.columns), runs),
+        "Parquet encode (in memory)": best(lambda k, i, t: series._encode(t), tables),
+        "file: create, write, rename": best(write_file, payloads),
+        "statistics and row (bench_values)": best(lambda k, i, r: store.bench_values(r), runs),
+    }
+
+
+#: Parquet codecs --codecs compares: (label, compression, BYTE_STREAM_SPLIT for the float columns).
+CODECS = (("snappy (until 2026-12-20)", "snappy", False), ("LZ4_RAW + byte-stream split (stored)", "lz4_raw", True),
+          ("LZ4_RAW", "lz4_raw", False), ("none", "none", False))
+
+
+def codec_costs(files: list[Path], scratch: Path) -> list[tuple[str, float, float, float]]:
+    """(codec, encode and write CPU ms a run, read CPU ms a run, kB a run) of the files' runs.
+
+    Variants interleaved pass by pass, fastest of STEP_PASSES for each; the read is
+    ``SeriesStore.read_arrays`` of every column, what the compute stage does.
+    """
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from rackqc.db import series
+    from rackqc.pipeline.ingest.readers import registry
+
+    tables = [series.to_table(registry().for_name(p.name).read(p).columns) for p in files]
+    write_ms = {label: float("inf") for label, *_ in CODECS}
+    read_ms, size_kb = dict(write_ms), {}
+    for k in range(STEP_PASSES):
+        for label, compression, split in CODECS:
+            folder = scratch / f"codec{k}-{compression}-{split}"
+            folder.mkdir(parents=True)
+            options = dict(series.WRITE_OPTIONS, compression=compression)
+            cpu = time.process_time()
+            for i, table in enumerate(tables):
+                floats = [f.name for f in table.schema if pa.types.is_floating(f.type)]
+                sink = pa.BufferOutputStream()
+                pq.write_table(table, sink, use_byte_stream_split=floats if split else False, **options)
+                (folder / f"{i}.parquet").write_bytes(sink.getvalue())
+            write_ms[label] = min(write_ms[label], (time.process_time() - cpu) * 1e3 / len(tables))
+            store = series.SeriesStore(folder)
+            cpu = time.process_time()
+            for i, table in enumerate(tables):
+                store.read_arrays(f"{i}.parquet", table.column_names)
+            read_ms[label] = min(read_ms[label], (time.process_time() - cpu) * 1e3 / len(tables))
+            size_kb[label] = sum(p.stat().st_size for p in folder.iterdir()) / 1e3 / len(tables)
+    return [(label, write_ms[label], read_ms[label], size_kb[label]) for label, *_ in CODECS]
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--sets", type=int, default=100)
     parser.add_argument("--workers", type=int, default=None, help="ingest worker processes (default: one per core)")
     parser.add_argument("--profile", action="store_true", help="cProfile the timed ingestion (CPU clock)")
+    parser.add_argument("--codecs", action="store_true",
+                        help="also compare Parquet codecs on the same runs: write and read CPU, size")
+    parser.add_argument("--steps", action="store_true",
+                        help="also time each step of a reader process on the same files, no profiler (CPU ms a file)")
     args = parser.parse_args()
     profile = cProfile.Profile(time.process_time) if args.profile else None
     work = Path(tempfile.mkdtemp(prefix="rackqc-bench-ingest-"))
@@ -120,6 +220,14 @@ def main() -> None:
               f"timed run, the forkserver's imports)")
         if profile:
             pstats.Stats(profile).sort_stats("cumulative").print_stats(r"(pipeline|db)/.*\.py", 25)
+        if args.steps:
+            print(f"reader steps, CPU ms a file (fastest of {STEP_PASSES} passes, this process, no profiler):")
+            for step, ms in reader_steps(files, work / "steps").items():
+                print(f"  {step:36} {ms:.3f}")
+        if args.codecs:
+            print(f"Parquet codecs, CPU ms a run (fastest of {STEP_PASSES} interleaved passes) and size:")
+            for label, write_ms, read_ms, kb in codec_costs(files, work / "codecs"):
+                print(f"  {label:38} encode + write {write_ms:.3f}, read {read_ms:.3f}, {kb:.0f} kB")
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
