@@ -34,9 +34,9 @@ PREDICTIONS_DIR = "predictions"
 # the write time; runs are found by their folder, so column statistics buy nothing either.
 # LZ4 (the format's LZ4_RAW codec) with the floats' bytes split by significance
 # (BYTE_STREAM_SPLIT, per float column in _encode) measured smaller than snappy (106 against
-# 136 kB a run), cheaper to write (1.00 against 1.11 ms) and to read (docs/performance.md,
-# "The bench-log readers' CPU"); stores written with snappy read as before: the codec and
-# the encoding are per column chunk.
+# 136 kB a run), cheaper to write (0.76 against 0.83 ms) and to read (0.67 against 0.94 ms;
+# benchmarks/bench_ingest.py --codecs, docs/performance.md "The bench-log readers' CPU");
+# stores written with snappy read as before: the codec and the encoding are per column chunk.
 WRITE_OPTIONS = {"use_dictionary": False, "write_statistics": False, "compression": "lz4_raw"}
 INDEX_COLUMNS = ("stroke", "direction")
 REQUIRED_COLUMNS = ("time", *INDEX_COLUMNS)

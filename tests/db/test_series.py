@@ -213,3 +213,21 @@ def test_exists_looks_up_own_run_paths_and_refuses_others_outside(store, tmp_pat
         store.exists("../outside.parquet")
     with pytest.raises(ValueError, match="outside"):
         store.exists("gear_set=GS1/../../outside.parquet")
+
+
+def test_runs_stored_with_snappy_before_read_beside_new_ones(store):
+    # Stores written until 2026-12-20 hold snappy files; a gear set's folder may now mix them with
+    # LZ4_RAW, byte-stream-split ones, and both must read back bit for bit.
+    old_frame, new_frame = bench_frame(40, seed=1), bench_frame(30, seed=2)
+    old = store.root / "gear_set=GS1" / "rack_drive_old.parquet"
+    old.parent.mkdir(parents=True)
+    pq.write_table(series.to_table(old_frame), old, compression="snappy", use_dictionary=False)
+    new = store.write_run("GS1", "rack_drive_new", new_frame)
+    column = pq.ParquetFile(store.root / new).metadata.row_group(0).column(0)
+    assert column.compression == "LZ4" and "BYTE_STREAM_SPLIT" in column.encodings
+    as_stored = {"stroke": "int8", "direction": "int8"}
+    pd.testing.assert_frame_equal(store.read_run("gear_set=GS1/rack_drive_old.parquet"),
+                                  old_frame.astype(as_stored), check_exact=True)
+    pd.testing.assert_frame_equal(store.read_run(new), new_frame.astype(as_stored), check_exact=True)
+    both = store.read_gear_set("GS1")
+    assert len(both) == 70 and set(both["run_key"]) == {"rack_drive_old", "rack_drive_new"}

@@ -20,13 +20,12 @@ import sys
 import numpy as np
 from rackqc.db import series
 
-real = series.pq.write_table
-def paused(table, where, **options):
-    real(table, where, **options)
-    where.flush()
+real = series._write_all
+def paused(fd, payload):
+    real(fd, payload)
     print("written", flush=True)
     sys.stdin.readline()
-series.pq.write_table = paused
+series._write_all = paused
 
 store = series.SeriesStore(sys.argv[1])
 for key in sys.argv[2:]:

@@ -283,7 +283,7 @@ def test_disk_full_while_computing_keeps_every_gear_set_whole(tmpfs, tmp_path):
     url = f"sqlite:///{data / 'rackqc.sqlite'}"
     copy_in(EXAMPLES, inbox)
     assert ingest(inbox, data, url).returncode == 0
-    _fill(tmpfs, leave=1024 * 1024)                   # room for a few prediction files, not for 8
+    _fill(tmpfs, leave=512 * 1024)     # room for a few prediction files, not for 8 (LZ4 files: 1 MB holds all 8)
     assert_stopped(rackqc(["compute"], data, url), str(data), ("no space left",))
     stored = _predictions(url)
     # Whole gear sets or nothing: both runs of a predicted gear set, every file named by a row, no orphan.
