@@ -126,10 +126,17 @@ def _fail_midway(table, where, **kwargs):
     raise OSError("disk full")
 
 
-@pytest.mark.parametrize("break_it", ["write", "replace"])
+def _disk_full_midway(fd, payload):
+    os.write(fd, bytes(payload)[:1000])   # the temp file holds part of the run, then the disk is full
+    raise OSError(28, "No space left on device")
+
+
+@pytest.mark.parametrize("break_it", ["encode", "write", "replace"])
 def test_a_failed_write_leaves_no_partial_file(store, monkeypatch, break_it):
-    if break_it == "write":
+    if break_it == "encode":
         monkeypatch.setattr(series.pq, "write_table", _fail_midway)
+    elif break_it == "write":
+        monkeypatch.setattr(series, "_write_all", _disk_full_midway)
     else:
         def refuse(*_):
             raise OSError("rename failed")
