@@ -126,10 +126,17 @@ def _fail_midway(table, where, **kwargs):
     raise OSError("disk full")
 
 
-@pytest.mark.parametrize("break_it", ["write", "replace"])
+def _disk_full_midway(fd, payload):
+    os.write(fd, bytes(payload)[:1000])   # the temp file holds part of the run, then the disk is full
+    raise OSError(28, "No space left on device")
+
+
+@pytest.mark.parametrize("break_it", ["encode", "write", "replace"])
 def test_a_failed_write_leaves_no_partial_file(store, monkeypatch, break_it):
-    if break_it == "write":
+    if break_it == "encode":
         monkeypatch.setattr(series.pq, "write_table", _fail_midway)
+    elif break_it == "write":
+        monkeypatch.setattr(series, "_write_all", _disk_full_midway)
     else:
         def refuse(*_):
             raise OSError("rename failed")
@@ -199,3 +206,35 @@ def test_a_write_that_is_not_durable_flushes_only_a_file_it_replaces(store, monk
     names = [Path(p).name for p in flushed]
     assert len(names) == 2 and names[0].startswith(".rack_drive_b.") and names[1] == "gear_set=GS1"   # durable
     assert len(store.read_run(path)) == 20
+
+
+def test_exists_looks_up_own_run_paths_and_refuses_others_outside(store, tmp_path):
+    # Run paths in the store's layout are only looked up (the writer asks for every bench file);
+    # anything else still goes through the resolving check.
+    path = store.write_run("GS1", "rack_drive_a", bench_frame(10))
+    assert store.exists(path)
+    store.remove(path)
+    assert not store.exists(path)
+    (tmp_path / "outside.parquet").write_bytes(b"PAR1")
+    with pytest.raises(ValueError, match="outside"):
+        store.exists("../outside.parquet")
+    with pytest.raises(ValueError, match="outside"):
+        store.exists("gear_set=GS1/../../outside.parquet")
+
+
+def test_runs_stored_with_snappy_before_read_beside_new_ones(store):
+    # Stores written until 2026-12-20 hold snappy files; a gear set's folder may now mix them with
+    # LZ4_RAW, byte-stream-split ones, and both must read back bit for bit.
+    old_frame, new_frame = bench_frame(40, seed=1), bench_frame(30, seed=2)
+    old = store.root / "gear_set=GS1" / "rack_drive_old.parquet"
+    old.parent.mkdir(parents=True)
+    pq.write_table(series.to_table(old_frame), old, compression="snappy", use_dictionary=False)
+    new = store.write_run("GS1", "rack_drive_new", new_frame)
+    column = pq.ParquetFile(store.root / new).metadata.row_group(0).column(0)
+    assert column.compression == "LZ4" and "BYTE_STREAM_SPLIT" in column.encodings
+    as_stored = {"stroke": "int8", "direction": "int8"}
+    pd.testing.assert_frame_equal(store.read_run("gear_set=GS1/rack_drive_old.parquet"),
+                                  old_frame.astype(as_stored), check_exact=True)
+    pd.testing.assert_frame_equal(store.read_run(new), new_frame.astype(as_stored), check_exact=True)
+    both = store.read_gear_set("GS1")
+    assert len(both) == 70 and set(both["run_key"]) == {"rack_drive_old", "rack_drive_new"}

@@ -8,6 +8,7 @@ CSV and a TDMS file breaking the same rule get the same message.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from collections.abc import Callable, Iterable, Mapping
@@ -16,10 +17,10 @@ from pathlib import Path
 
 import numpy as np
 
-from rackqc.config import Settings
+from rackqc.config import Settings, config_path
 from rackqc.domain.channels import BENCH_TESTS, CHANNEL_UNITS, CHANNELS
 from rackqc.domain.errors import ReadError
-from rackqc.domain.limits import RATE_TOLERANCE, first_implausible, implausible, implausible_time
+from rackqc.domain.limits import MAX_MAGNITUDE, RATE_TOLERANCE, first_implausible, implausible, implausible_time
 from rackqc.domain.records import BenchMeta, BenchRun
 from rackqc.pipeline.ingest.strokes import channel_location, sample_location, split_strokes, unwrap_pinion_angle
 from rackqc.pipeline.ingest.units import to_canonical
@@ -169,15 +170,15 @@ def finish_run(meta: BenchMeta, extra: dict[str, str], values: Mapping[str, np.n
         raise ReadError(path, where, f"the data end after {n} sample(s)",
                         f"at least {MIN_SAMPLES} samples")
     data = {}
-    allowed = Settings.load().units        # the allow-list of rackqc.toml, read where the file is read
+    allowed = allowed_units()
     for channel in CHANNEL_UNITS:   # canonical column order
         if channel in values:
             data[channel] = to_canonical(values[channel], units[channel], channel, path,
                                          where=channel_location(names[channel], line_offset), allowed=allowed)
-            _check_plausible(data[channel], path, line_offset, names[channel], CHANNEL_UNITS[channel])
-            _check_bench_range(data[channel], path, line_offset, names[channel], channel, units[channel])
-    _check_increasing(data["time"], path, line_offset, names["time"])
-    _check_rate(data["time"], meta.sample_rate_hz, path, line_offset, names["time"])
+            _check_values(data[channel], path, line_offset, names[channel], channel, units[channel])
+    step_s = np.diff(data["time"])
+    _check_increasing(data["time"], step_s, path, line_offset, names["time"])
+    _check_rate(step_s, meta.sample_rate_hz, path, line_offset, names["time"])
     if "pinion_angle" in data:
         data["pinion_angle"] = unwrap_pinion_angle(data["pinion_angle"])
     stroke, direction = split_strokes(data["rack_position"], path, line_offset,
@@ -194,6 +195,43 @@ def finish_run(meta: BenchMeta, extra: dict[str, str], values: Mapping[str, np.n
     # frame; the others are the run's own, so they need no copy.
     data = {c: v if v.flags.writeable else v.copy() for c, v in data.items()}
     return BenchRun(meta=meta, columns=data, source=str(path), extra=extra)
+
+
+def allowed_units() -> dict[str, tuple[str, ...]]:
+    """The unit allow-list of rackqc.toml (``Settings.units``), read again only when the file changes.
+
+    Read where the bench file is read, so an edited ``[units]`` counts from the next file on; but
+    parsed once per version of the file (path, inode, size, mtime), not once per bench file: loading
+    the settings was a tenth of the checks' cost.
+    """
+    path = config_path()
+    try:
+        info = path.stat()
+        version = (str(path), info.st_ino, info.st_size, info.st_mtime_ns)
+    except OSError:
+        version = (str(path), None, None, None)           # no file: the defaults
+    return _units_of(version)
+
+
+@functools.lru_cache(maxsize=4)
+def _units_of(version: tuple) -> dict[str, tuple[str, ...]]:
+    return Settings.load().units
+
+
+def _check_values(values: np.ndarray, path, line_offset, name: str, channel: str, unit: str) -> None:
+    """Every sample finite, plausible and within the bench's range.
+
+    A good channel (nearly every one) costs one minimum and one maximum; only a channel that
+    fails is searched again, by the two checks that name the sample and what was expected.
+    """
+    if values.size == 0:
+        return
+    limit = CHANNELS[channel].bench_range
+    bound = MAX_MAGNITUDE if limit is None else min(limit, MAX_MAGNITUDE)
+    if -bound <= values.min() and values.max() <= bound:     # NaN fails both comparisons
+        return
+    _check_plausible(values, path, line_offset, name, CHANNEL_UNITS[channel])
+    _check_bench_range(values, path, line_offset, name, channel, unit)
 
 
 def _check_plausible(values: np.ndarray, path, line_offset, channel: str, unit: str) -> None:
@@ -215,21 +253,20 @@ def _check_bench_range(values: np.ndarray, path, line_offset, name: str, channel
                         f"|{CHANNELS[channel].label}| ≤ {limit:g} {symbol}: is the column's unit right?")
 
 
-def _check_rate(time: np.ndarray, rate_hz: float | None, path, line_offset, name: str) -> None:
-    """The header's sample rate against the time column's: time in ms labelled s differ by 1000."""
+def _check_rate(step_s: np.ndarray, rate_hz: float | None, path, line_offset, name: str) -> None:
+    """The header's sample rate against the time column's steps (s): time in ms labelled s differ by 1000."""
     if rate_hz is None:
         return
-    measured_hz = 1.0 / float(np.median(np.diff(time)))
+    measured_hz = 1.0 / float(np.median(step_s))
     if abs(measured_hz - rate_hz) > RATE_TOLERANCE * rate_hz:
         raise ReadError(path, channel_location(name, line_offset),
                         f"the samples are {measured_hz:.6g} Hz apart, the header says sample_rate_hz {rate_hz:g}",
                         f"a time column in s at the header's rate (±{RATE_TOLERANCE:.0%})")
 
 
-def _check_increasing(time: np.ndarray, path, line_offset, channel: str) -> None:
-    step = np.diff(time)
-    if step.min() <= 0:
-        i = int(np.argmax(step <= 0)) + 1
+def _check_increasing(time: np.ndarray, step_s: np.ndarray, path, line_offset, channel: str) -> None:
+    if step_s.min() <= 0:
+        i = int(np.argmax(step_s <= 0)) + 1
         raise ReadError(path, sample_location(i, line_offset, channel),
                         f"time {time[i]:g} s does not follow {time[i - 1]:g} s",
                         "strictly increasing time")
