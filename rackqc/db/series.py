@@ -76,8 +76,8 @@ class SeriesStore:
         relative = f"gear_set={_safe(gear_set_serial)}/{_safe(run_key)}.parquet"
         # Encoded whole before any file exists: a run that cannot be encoded leaves nothing behind.
         payload = _encode(to_table(data))
-        folder = os.path.join(self.root, f"gear_set={gear_set_serial}")
         final = os.path.join(self.root, relative)
+        folder = os.path.dirname(final)
         os.makedirs(folder, exist_ok=True)
 
         # Same folder as the target, so os.replace is a rename on one file system: readers see
