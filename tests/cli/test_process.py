@@ -8,6 +8,8 @@ import subprocess
 import sys
 import textwrap
 
+from rackqc.cli.process import YOUNG_THRESHOLD
+
 
 def ended_by_leave(body: str, tmp_path) -> subprocess.CompletedProcess:
     """A fresh interpreter that runs ``body`` and then ``process.leave(3)``, its output piped."""
@@ -31,7 +33,7 @@ def test_leave_keeps_the_status_the_unflushed_output_and_the_exit_handlers(tmp_p
         atexit.register(lambda: (out / "handler-ran").write_text("yes"))
     """, tmp_path)
     assert done.returncode == 3, done.stderr
-    assert done.stdout == f"young threshold {process_threshold()}"
+    assert done.stdout == f"young threshold {YOUNG_THRESHOLD}"
     assert (tmp_path / "handler-ran").read_text() == "yes"
 
 
@@ -41,11 +43,6 @@ def test_leave_waits_for_a_worker_thread_as_python_does(tmp_path):
     """, tmp_path)
     assert done.returncode == 3, done.stderr
     assert (tmp_path / "worker-done").read_text() == "yes"     # os._exit would have killed it
-
-
-def process_threshold() -> int:
-    from rackqc.cli.process import YOUNG_THRESHOLD
-    return YOUNG_THRESHOLD
 
 
 def test_leave_exits_as_python_does_under_a_profiler(tmp_path):
