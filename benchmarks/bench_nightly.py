@@ -29,6 +29,7 @@ largest sizes out of a session, so that ingest, compute and quality can be shown
 from __future__ import annotations
 
 import argparse
+import math
 import os
 import re
 import resource
@@ -38,25 +39,37 @@ import sys
 import tempfile
 import threading
 import time
+from datetime import datetime, timedelta
 from pathlib import Path
 
 import psutil
 
 LIMIT_S = 600.0
 LIMIT_SETS = 2000
-_STAGE_LINE = re.compile(r"^(?P<stage>[a-z_]+): ")
+#: A stage's summary line (``rackqc nightly`` prints one per stage it ran); other lines (a Python
+#: warning, "warning: …") are kept in ``warnings`` and printed, not taken for a stage.
+_STAGE_LINE = re.compile(r"^(?P<stage>ingest|compute|quality|diagnose): ")
 _MODEL_CPU = re.compile(r"(?P<model>[a-z_]+) (?P<s>[0-9.]+) s")
 
 
+#: The generated plants' last day. Ingest quarantines a bench log stamped more than two days after the
+#: computer's clock (a station's wrong clock), and the generator measures 120 gear sets a day: 20,000
+#: from its default first day (2026-11-30) would run into 2027. Each plant starts as many days before
+#: this as it needs, so that it lies in the past whatever its size.
+PLANT_END = datetime(2026, 12, 20, 6, 0)
+SETS_PER_DAY = 120
+
+
 def plant_inbox(plants: Path, n_sets: int, seed: int) -> Path:
-    """The inbox of a generated plant of ``n_sets``, generated once and reused."""
-    out = plants / f"plant-{n_sets}-seed{seed}"
+    """The inbox of a generated plant of ``n_sets`` ending on :data:`PLANT_END`, generated once and reused."""
+    out = plants / f"plant-{n_sets}-seed{seed}-to-{PLANT_END:%Y%m%d}"
     if not (out / "truth.json").exists():
         from rackqc.sample_data.plant import generate_plant
 
         print(f"generating {n_sets} gear sets into {out} ...", flush=True)
         start = time.perf_counter()
-        generate_plant(out, n_sets=n_sets, seed=seed, overwrite=True)
+        first = PLANT_END - timedelta(days=math.ceil(n_sets / SETS_PER_DAY))
+        generate_plant(out, n_sets=n_sets, seed=seed, overwrite=True, start=first, sets_per_day=SETS_PER_DAY)
         took = time.perf_counter() - start
         print(f"    generated in {took:.0f} s ({took / n_sets * 1e3:.0f} ms a gear set)", flush=True)
     return out / "inbox"
@@ -120,12 +133,15 @@ def run_nightly(inbox: Path, work: Path, model: str = "all", diagnose: bool = Tr
     proc = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     stages: list[tuple[str, float, float]] = []
     lines: list[str] = []
+    warnings: list[str] = []
     model_cpu: dict[str, float] = {}
     watched, peak_tree, tree_cpu, lock = psutil.Process(proc.pid), 0, {}, threading.Lock()
 
     def read_stderr() -> None:
         for line in proc.stderr:
             lines.append(line.rstrip())
+            if line.startswith("warning:"):
+                warnings.append(line.rstrip())
             if match := _STAGE_LINE.match(line):
                 with lock:                  # the tree's CPU when the stage ended, sampled now
                     sample_tree(watched, tree_cpu)
@@ -145,6 +161,7 @@ def run_nightly(inbox: Path, work: Path, model: str = "all", diagnose: bool = Tr
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return {
         "exit": proc.returncode, "wall": wall, "stages": stages, "tail": lines[-8:], "model_cpu": model_cpu,
+        "warnings": warnings,
         "cpu": (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime),
         # Sampled every 0.2 s, so each worker's last 0.2 s may be missing: a lower bound.
         "tree_cpu": sum(tree_cpu.values()),
@@ -191,6 +208,8 @@ def main() -> None:
         rows_of = split_compute(stage_shares(r["stages"], r["wall"], r["tree_cpu"]), r["model_cpu"])
         print("    stage shares: " + "; ".join(f"{stage} {t:.0f} s wall ({share:.0%}), {c:.0f} s CPU ({c_share:.0%})"
                                            for stage, t, share, c, c_share in rows_of))
+        for w in dict.fromkeys(r["warnings"]):        # each once, in order
+            print(f"    the night's {w}")
         if r["exit"] not in (0, 3, 4):
             print("\n".join(r["tail"]))
         rows.append((n, r))
