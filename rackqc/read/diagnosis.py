@@ -45,7 +45,8 @@ def model_baseline(view: GearSetView, model: str = ANALYTICAL, test: str = TEST)
     Not the aligned prediction the pages plot: an effect that multiplies the baseline (a gain) would
     multiply the file's arbitrary zero too; the offsets are nuisance parameters of the fit instead.
     The stored prediction when the view has one, else the model run here (and kept in the view, the
-    aligned one beside it for display).
+    aligned one beside it for display; marked computed, so :func:`stored_other` never takes it for a
+    stored one).
     """
     run = view.runs[test]
     if model not in run.baselines:
@@ -54,12 +55,30 @@ def model_baseline(view: GearSetView, model: str = ANALYTICAL, test: str = TEST)
         run.baselines[model] = multibody(view.product, view.rack, run.kinematics, test) if model == MULTIBODY \
             else analytical(view.product, view.rack, run.kinematics)
         run.predictions.setdefault(model, align(run.measured(), run.baselines[model]))
+        run.computed.add(model)
     return run.baselines[model]
 
 
+def stored_other(view: GearSetView, model: str = ANALYTICAL, test: str = TEST
+                 ) -> tuple[str, dict[str, np.ndarray]] | None:
+    """(name, channels) of the other baseline's stored prediction of the run, which the diagnosis stage
+    passes as ``other_prediction`` to ``model``'s diagnosis (rackqc.pipeline.diagnose.key.other_baseline);
+    None when the store has none. Never a model run here: the stage diagnoses without it then too."""
+    from rackqc.pipeline.diagnose.key import other_baseline
+
+    run, other = view.runs[test], other_baseline(model)
+    if other is None or other not in run.baselines or other in run.computed:
+        return None
+    return other, run.baselines[other]
+
+
 def diagnosis_report(view: GearSetView, test: str = TEST) -> dict:
-    """The diagnosis of the run against every registered effect, as :meth:`Diagnosis.to_dict`."""
-    return diagnose(run_data(view, test), view.product, view.rack, model_baseline(view, ANALYTICAL, test)).to_dict()
+    """The diagnosis of the run against every registered effect, as :meth:`Diagnosis.to_dict`: the
+    analytical baseline, with the multibody prediction competing when the store has it (as the
+    diagnosis stage diagnoses, so a recomputed report is the stored one's)."""
+    other = stored_other(view, ANALYTICAL, test)
+    return diagnose(run_data(view, test), view.product, view.rack, model_baseline(view, ANALYTICAL, test),
+                    other_prediction=other[1] if other else None, other_model=other[0] if other else "").to_dict()
 
 
 @dataclass(frozen=True, eq=False)

@@ -96,10 +96,12 @@ def diagnose_view(view, model: str = "analytical", plugins: Sequence[str | os.Pa
 
     The baseline is the compute stage's stored prediction of the version named ``model`` when
     ``stored_versions`` has it; else the model is run here on the same CMM report. ``compare``: another
-    model version whose prediction's difference from the baseline competes as a model-form term.
+    model version whose prediction's difference from the baseline competes as a model-form term
+    (None: the other baseline's stored prediction of the run when there is one, as the diagnosis
+    stage does, :func:`rackqc.read.diagnosis.stored_other`).
     """
     from rackqc.pipeline.diagnose import diagnose
-    from rackqc.read.diagnosis import model_baseline, run_data
+    from rackqc.read.diagnosis import model_baseline, run_data, stored_other
 
     if TEST not in view.runs:
         raise LookupError(f"Gear set '{view.info['serial']}' has no {TEST} run.")
@@ -109,10 +111,11 @@ def diagnose_view(view, model: str = "analytical", plugins: Sequence[str | os.Pa
     baseline = model_baseline(view, model, TEST)
     # The CMM's stated uncertainty (rackqc.toml [cmm_uncertainty], per machine) sets the rack-measurement floor.
     uncertainty = settings.cmm_uncertainty(view.report.get("machine")) if settings is not None else None
-    other = model_baseline(view, compare, TEST) if compare and compare != model else None
+    other = (compare, model_baseline(view, compare, TEST)) if compare and compare != model else \
+        None if compare else stored_other(view, model, TEST)
     result = diagnose(run_data(view, TEST), view.product, view.rack, baseline, model=model,
-                      plugins=plugin_list(plugins), cmm_uncertainty=uncertainty, other_prediction=other,
-                      other_model=compare or "")
+                      plugins=plugin_list(plugins), cmm_uncertainty=uncertainty,
+                      other_prediction=other[1] if other else None, other_model=other[0] if other else "")
     return GearSetDiagnosis(result.to_dict(), source)
 
 

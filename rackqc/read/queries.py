@@ -791,16 +791,25 @@ def _diagnosis_where(filters: Filters, model_version: str) -> list:
 def stored_diagnosis(conn: Connection, serial: str, model_version: str = "analytical") -> dict | None:
     """The stored diagnosis of gear set ``serial`` against the baseline ``model_version``, with what
     says whether it is the one of today's inputs: the run, the prediction's ``prediction_hash``, the
-    CMM ``machine`` and the row's ``input_hash`` (rackqc.pipeline.diagnose.run.input_hash), and the
-    model version's ``code_version``; None when none is stored (or the store has no such tables)."""
+    ``other_prediction_hash`` of the other baseline's ok prediction of the same run (None: there is
+    none; rackqc.pipeline.diagnose.key.other_baseline), the CMM ``machine`` and the row's
+    ``input_hash`` (rackqc.pipeline.diagnose.key.input_hash), and the model version's
+    ``code_version``; None when none is stored (or the store has no such tables). One query."""
+    from rackqc.pipeline.diagnose.key import other_baseline  # no numpy: the hash's own module
+
     if not has_diagnoses(conn):
         return None
     d, mv, p, r = m.Diagnosis, m.ModelVersion, m.Prediction, m.CmmReport
+    other, other_version = aliased(m.Prediction), aliased(m.ModelVersion)
     stmt = (select(d.gear_set_serial, mv.name.label("model_version"), mv.code_version, d.bench_run_id,
                    d.cmm_report_id, r.machine, d.status, d.error, d.report, d.input_hash,
-                   p.input_hash.label("prediction_hash"), d.computed_at)
+                   p.input_hash.label("prediction_hash"), other.input_hash.label("other_prediction_hash"),
+                   d.computed_at)
             .join(mv, mv.id == d.model_version_id).join(p, p.id == d.prediction_id)
             .outerjoin(r, r.id == d.cmm_report_id)
+            .outerjoin(other_version, other_version.name == (other_baseline(model_version) or ""))
+            .outerjoin(other, (other.model_version_id == other_version.id) & (other.bench_run_id == d.bench_run_id)
+                       & (other.status == "ok"))
             .where(d.gear_set_serial == serial, mv.name == model_version))
     row = conn.execute(stmt).first()
     return dict(row._mapping) if row is not None else None

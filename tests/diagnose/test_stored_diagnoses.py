@@ -142,11 +142,13 @@ def test_the_stored_diagnosis_against_the_multibody_model_is_the_read_sides(diag
         computed = run_compute(diagnosis_store.data, diagnosis_store.db, "multibody", serials=[serial])
         assert computed.computed["multibody"] >= 1
         summary = run_diagnose_stage(diagnosis_store.data, diagnosis_store.db, serials=[serial])
-        assert summary.diagnosed == {"multibody": 1} and summary.unchanged == 1
+        # The analytical diagnosis is due again too: the multibody prediction now competes in it.
+        assert summary.diagnosed == {"multibody": 1, "analytical": 1} and summary.unchanged == 0
         stored = _stored(diagnosis_store, [serial]).set_index("model_version")
-        read = diagnose_serial(_store(diagnosis_store), serial, "multibody")
-        assert read.baseline_source == "stored"
-        _close(stored.loc["multibody", "report"], read.report)
+        for model in ("multibody", "analytical"):
+            read = diagnose_serial(_store(diagnosis_store), serial, model, recompute=True)
+            assert read.baseline_source == "stored"
+            _close(stored.loc[model, "report"], read.report)
     finally:     # leave the plant analytical-only, as the other tests expect
         diagnosis_store.frame("DELETE FROM diagnosis_effects WHERE diagnosis_id IN (SELECT d.id FROM diagnoses d "
                               "JOIN model_versions v ON v.id = d.model_version_id WHERE v.name = 'multibody')")
@@ -154,6 +156,7 @@ def test_the_stored_diagnosis_against_the_multibody_model_is_the_read_sides(diag
                               "(SELECT id FROM model_versions WHERE name = 'multibody')")
         diagnosis_store.frame("DELETE FROM predictions WHERE model_version_id IN "
                               "(SELECT id FROM model_versions WHERE name = 'multibody')")
+        run_diagnose_stage(diagnosis_store.data, diagnosis_store.db, serials=[serial])   # analytical alone again
 
 
 # --- the documented prevalence queries, against pandas over the base tables ---------------------

@@ -2,11 +2,15 @@
 
 Incremental, as compute and quality are: a diagnosis row records the sha256 of
 its inputs, which is the baseline prediction's own input hash (CMM report,
-bench run, product design, model version and code), the diagnosis rules and
-the effects registered; a gear set whose hash is the stored one is not
-diagnosed again. The baselines are the model versions without effects
-(``analytical``, ``multibody``) with an ok stored prediction of the run: the
-stage never runs a model, it reads the compute stage's prediction files.
+bench run, product design, model version and code), the other baseline's
+prediction of the same run, the diagnosis rules and the effects registered; a
+gear set whose hash is the stored one is not diagnosed again. The baselines are
+the model versions without effects (``analytical``, ``multibody``) with an ok
+stored prediction of the run: the stage never runs a model, it reads the
+compute stage's prediction files. When both are stored, each one's diagnosis
+gets the other's prediction, whose difference from its own competes as a
+model-form term (:class:`~rackqc.pipeline.diagnose.model_form.ModelDifference`);
+so a change of either prediction makes both diagnoses of the gear set due.
 
 Gear sets go to worker processes from :data:`POOL_FROM` of them
 (:mod:`rackqc.pipeline.parallel`), which read the store read-only and return
@@ -38,7 +42,12 @@ from rackqc.domain.kinematics import Kinematics
 from rackqc.domain.product import Product, StoredDesignInvalid, stored_product
 from rackqc.physics.geometry import RackGeometry
 from rackqc.pipeline.diagnose.diagnosis import diagnose
-from rackqc.pipeline.diagnose.key import RULES_VERSION, effects_fingerprint, input_hash  # noqa: F401 (RULES_VERSION: the stage's)
+from rackqc.pipeline.diagnose.key import (  # noqa: F401 (RULES_VERSION: the stage's)
+    RULES_VERSION,
+    effects_fingerprint,
+    input_hash,
+    other_baseline,
+)
 from rackqc.pipeline.diagnose.rundata import RunData, measured_channels, stored_run_data
 from rackqc.pipeline.parallel import executor, worker_count
 
@@ -86,6 +95,8 @@ class Job:
     batch: str | None
     input_hash: str
     cmm_uncertainty: dict[str, float] = field(default_factory=dict)   # U (k = 2) of the report's CMM
+    other_version: str | None = None            # the other baseline with an ok prediction of the run
+    other_prediction_path: str | None = None    # its prediction file (None: the store has none)
 
 
 @dataclass(frozen=True)
@@ -169,19 +180,23 @@ def plan(conn: Connection, serials: Sequence[str] | None, summary: DiagnoseSumma
                                    "ok stored baseline prediction yet (rackqc compute first)")
             continue
         jobs = []
+        by_version = {baselines[int(p.model_version_id)]: p for p in ok.itertuples(index=False)}
         for p in ok.itertuples(index=False):
             report = None if pd.isna(p.cmm_report_id) else int(p.cmm_report_id)
             batch, machine = reports.get(report, (None, None))
             uncertainty = cmm_uncertainty_of(uncertainty_table, machine)
-            digest = input_hash(p.input_hash, fingerprint, uncertainty)
+            version = baselines[int(p.model_version_id)]
+            other = by_version.get(other_baseline(version))
+            digest = input_hash(p.input_hash, fingerprint, uncertainty, None if other is None else other.input_hash)
             key = (run.gear_set_serial, int(p.model_version_id))
             backed.add(key)
             if stored.get(key, (None, None))[1] == digest:
                 summary.unchanged += 1
                 continue
             jobs.append(Job(int(run.id), run.series_path, run.station, run.operator, run.started_at.to_pydatetime(),
-                            int(p.model_version_id), baselines[int(p.model_version_id)], int(p.id), p.series_path,
-                            report, batch, digest, uncertainty))
+                            int(p.model_version_id), version, int(p.id), p.series_path, report, batch, digest,
+                            uncertainty, None if other is None else other_baseline(version),
+                            None if other is None else other.series_path))
         if jobs:
             tasks.append(GearSetTask(run.gear_set_serial, run.rack_serial, run.product_id,
                                      designs.get(run.product_id), tuple(jobs),
@@ -219,6 +234,13 @@ def diagnose_gear_set(task: GearSetTask, conn: Connection, series: SeriesStore
         return task.serial, [(_row(task, job, "error", f"{_where(task, job)}: {exc}"), []) for job in task.jobs]
     racks: dict[int | None, RackGeometry] = {}
     samples = {}
+    predictions: dict[str, dict[str, np.ndarray]] = {}    # each prediction file read once a gear set
+
+    def prediction(path: str) -> dict[str, np.ndarray]:
+        if path not in predictions:
+            predictions[path] = baseline_channels(series.read_run(path))
+        return predictions[path]
+
     for job in task.jobs:
         try:
             if job.cmm_report_id not in racks:
@@ -226,9 +248,10 @@ def diagnose_gear_set(task: GearSetTask, conn: Connection, series: SeriesStore
             if job.series_path not in samples:
                 samples[job.series_path] = series.read_run(job.series_path)
             run = job_run_data(task, job, samples[job.series_path])
-            predicted = baseline_channels(series.read_run(job.prediction_path))
-            report = diagnose(run, product, racks[job.cmm_report_id], predicted, model=job.version,
-                              cmm_uncertainty=job.cmm_uncertainty or None).to_dict()
+            other = None if job.other_prediction_path is None else prediction(job.other_prediction_path)
+            report = diagnose(run, product, racks[job.cmm_report_id], prediction(job.prediction_path),
+                              model=job.version, cmm_uncertainty=job.cmm_uncertainty or None,
+                              other_prediction=other, other_model=job.other_version or "").to_dict()
         except Exception as exc:  # noqa: BLE001 - the method's own failure is that gear set's error row
             first = (str(exc).strip().splitlines() or [""])[0]
             out.append((_row(task, job, "error", f"{_where(task, job)}: {type(exc).__name__}: {first}"), []))
