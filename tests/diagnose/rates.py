@@ -7,8 +7,12 @@ Every scenario is a fresh plant (seed from --seed and the scenario), its rack-dr
 with the real readers and diagnosed against the analytical model on the CMM report each run uses.
 Columns: gear sets; a catalogue effect concluded where none is hidden (or a wrong one); the
 scenario's own finding (model form on either channel; the outside effect under ``unexplained`` on
-its channel; the hidden built-in named exactly with every amplitude within 10 %); and the yoke and
-roll floors within ±20 % of the truth's (station σ and the CMM's U/2 propagated).
+its channel; the hidden built-in named exactly with every amplitude within 10 %); a model-form
+finding where the bench has no model error and no outside effect (clean, coloured noise, catalogue
+effects: a false alarm of its own kind); and the yoke and roll floors within ±20 % of the truth's
+(station σ and the CMM's U/2 propagated). The gain rows ``gain ±30 % on the true rack`` move each run's
+yoke travel and roll by ±30 % of the prediction from the true rack (:func:`with_gain`) and count the
+constant gain's own finding.
 """
 
 from __future__ import annotations
@@ -47,6 +51,7 @@ def _proof():
 SCENARIOS = (
     [("clean", {})]
     + [(f"model error: {e}", {"model_errors": (e,)}) for e in ("engagement_shape", "gain", "position_shift")]
+    + [(f"model error: gain {g:+.0%} on the true rack", {"gain": g}) for g in (0.3, -0.3)]
     + [(f"AR(1) yoke noise φ {phi}, σ {s} µm", {"coloured_noise": {"yoke_position": (phi, s)}})
        for phi, s in ((0.9, 0.2), (0.99, 0.2), (0.999, 0.4))]
     + [(f"outside: {e}", {"hidden": (e,)}) for e in OUTSIDE_CHANNEL]
@@ -55,11 +60,28 @@ SCENARIOS = (
 )
 
 
+def with_gain(case, gain: float):
+    """The case's run with yoke travel and roll following (1 + ``gain``) × the prediction from the TRUE
+    rack (what a CMM without error would report), its sensor noise kept: a generator that does not
+    share the diagnosis's assumptions, whose baseline is computed from the CMM-measured rack."""
+    from dataclasses import replace
+
+    true = case.prediction(exact=True).channels()
+    measured = dict(case.run.measured)
+    for ch in ("yoke_position", "rack_roll"):
+        measured[ch] = measured[ch] + gain * true[ch]
+    return replace(case, run=replace(case.run, measured=measured))
+
+
 def grade(name: str, plant: dict, case, d) -> dict:
     hidden = plant.get("hidden", ())
     catalogue = [h for h in hidden if h not in OUTSIDE_CHANNEL]
     out = {"false": set(d.missing) - set(catalogue) != set() or (not catalogue and bool(d.missing))}
-    if "model_errors" in plant:
+    if "gain" not in plant and "model_errors" not in plant and len(catalogue) == len(hidden):
+        out["model_form_false"] = any(u.domain == "model_form" for u in d.unexplained)
+    if "gain" in plant:     # the constant gain itself, on either channel
+        out["found"] = any(u.domain == "model_form" and u.detail.get("term") == "gain" for u in d.unexplained)
+    elif "model_errors" in plant:
         out["found"] = any(u.domain == "model_form" for u in d.unexplained)
     elif hidden and not catalogue:
         out["found"] = any(u.channel == OUTSIDE_CHANNEL[hidden[0]] for u in d.unexplained)
@@ -81,14 +103,19 @@ def grade(name: str, plant: dict, case, d) -> dict:
 def scenario_row(name: str, plant: dict, sets: int, seed0: int) -> str:
     """One table row: a fresh plant of ``sets`` gear sets for the scenario, diagnosed and graded."""
     seed = zlib.crc32(f"{seed0}:{name}".encode())
+    generator = {k: v for k, v in plant.items() if k != "gain"}
     with tempfile.TemporaryDirectory() as tmp:
-        generate_plant(tmp, sets, seed, **plant)
-        grades = [grade(name, plant, c, diagnose(c.run, c.product, c.rack, c.prediction()))
-                  for c in _proof().read_cases(Path(tmp), seed)]
+        generate_plant(tmp, sets, seed, **generator)
+        cases = _proof().read_cases(Path(tmp), seed)
+        if "gain" in plant:
+            cases = [with_gain(c, plant["gain"]) for c in cases]
+        grades = [grade(name, plant, c, diagnose(c.run, c.product, c.rack, c.prediction())) for c in cases]
     n = len(grades)
     found = [g["found"] for g in grades if "found" in g]
+    model_form = [g["model_form_false"] for g in grades if "model_form_false" in g]
     return (f"| {name} | {n} | {sum(g['false'] for g in grades)} | "
-            f"{f'{sum(found)} of {len(found)}' if found else '–'} | {sum(g['floor'] for g in grades)} of {n} |")
+            f"{f'{sum(found)} of {len(found)}' if found else '–'} | "
+            f"{f'{sum(model_form)} of {len(model_form)}' if model_form else '–'} | {sum(g['floor'] for g in grades)} of {n} |")
 
 
 #: Effect sizes of the power curve, in standard errors of the fit (σ of its amplitude).
@@ -156,8 +183,9 @@ def main(argv=None) -> None:
             for rows in [pool.submit(power_rows, e, args.sets, args.seed) for e in POWER_EFFECTS]:
                 print("\n".join(rows.result()), flush=True)
         return
-    print("| scenario | gear sets | catalogue effect wrongly concluded | its finding | floors within ±20 % |")
-    print("| --- | --- | --- | --- | --- |")
+    print("| scenario | gear sets | catalogue effect wrongly concluded | its finding | model form where none "
+          "| floors within ±20 % |")
+    print("| --- | --- | --- | --- | --- | --- |")
     chosen = [(name, plant) for name, plant in SCENARIOS if args.only in name]
     with ProcessPoolExecutor(max(1, args.workers)) as pool:
         rows = [pool.submit(scenario_row, name, plant, args.sets, args.seed) for name, plant in chosen]

@@ -50,6 +50,13 @@ def expected_space_sigma(product: Product, rack: RackGeometry,
     return {ch: float(np.sqrt(np.nanmean(v))) for ch, v in variance.items()}
 
 
+def prediction_space_values(product: Product, rack: RackGeometry) -> dict[str, np.ndarray]:
+    """Per channel (yoke µm, roll deg), the model's value of each tooth space of the report: what the
+    prediction interpolates along the stroke, and what carries the CMM's error of σ_s per space."""
+    values = per_space_values(product, rack)
+    return {ch: np.asarray(getattr(values, f), float) for ch, f in PER_SPACE.items()}
+
+
 def _sensitivity(product: Product, rack: RackGeometry, name: str, step: float) -> dict[str, np.ndarray]:
     """∂(per-space value)/∂(field ``name``), per space, by a central difference of ``step``."""
     base = np.asarray(getattr(rack, name), float)

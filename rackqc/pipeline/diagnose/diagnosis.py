@@ -24,7 +24,7 @@ from rackqc.effects.pinion_locked import PinionLockedEffect
 from rackqc.physics.geometry import RackGeometry
 from rackqc.physics.prediction import Prediction
 from rackqc.pipeline.diagnose.candidates import EffectSpec, resolve_effects
-from rackqc.pipeline.diagnose.cmm import expected_space_sigma
+from rackqc.pipeline.diagnose.cmm import expected_space_sigma, prediction_space_values
 from rackqc.pipeline.diagnose.coloured import ColouredNoise, estimate_coloured
 from rackqc.pipeline.diagnose.consistency import (
     BLOCK_PITCHES,
@@ -37,7 +37,14 @@ from rackqc.pipeline.diagnose.consistency import (
 from rackqc.pipeline.diagnose.fit import model_residuals
 from rackqc.pipeline.diagnose.floor import Floor, refine_floor
 from rackqc.pipeline.diagnose.model_form import CHANNELS as MODEL_FORM_CHANNELS
-from rackqc.pipeline.diagnose.model_form import describe, is_model_form, model_form_terms, shifted_along_stroke
+from rackqc.pipeline.diagnose.model_form import (
+    describe,
+    gain_dilution,
+    is_model_form,
+    model_form_terms,
+    profiled_gains,
+    shifted_along_stroke,
+)
 from rackqc.pipeline.diagnose.problem import Problem, build_problem
 from rackqc.pipeline.diagnose.residuals import raw_residuals, remove_offset, rms
 from rackqc.pipeline.diagnose.rundata import UNITS, RunData
@@ -170,7 +177,9 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
               model: str, threshold: float, plugins: Sequence[str | os.PathLike] | None,
               cmm_uncertainty: Mapping[str, float] | None,
               other: tuple[str, Mapping[str, np.ndarray]] | None = None) -> Diagnosis:
-    problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True, other=other)
+    expected = expected_space_sigma(product, rack, cmm_uncertainty)   # also the constant gain's dilution
+    problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True, other=other,
+                      space_sigma=expected)
     selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
     shift = frame_shift(selection)
     shift_findings: tuple[Structure, ...] = ()
@@ -182,8 +191,10 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
         moved, baseline_prediction = in_cmm_frame(run_data, _channels(baseline_prediction), shift)
         other = None if other is None else (other[0], in_cmm_frame(run_data, other[1], shift)[1])
         run_data = moved
-        problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True, other=other)
+        problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True, other=other,
+                          space_sigma=expected)
         selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
+    selection = profiled_gains(problem, selection, threshold)
     # A pinion-locked term that differs between revolutions is told so first: that names what is wrong
     # with it (the size changes along the rack), where the out-of-sample check only says it fails.
     segments = revolution_segments(run_data.kinematics.rack_position_mm, product.travel_per_rev_mm)
@@ -195,7 +206,6 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     # also reads a slow direction-dependent model error (a roll gain) as slow noise, which dropped it.
     selection = drop_noise_explained(problem, selection, coloured, threshold, lambda name: not is_model_form(name))
     remaining = model_residuals(problem, selection.final)
-    expected = expected_space_sigma(product, rack, cmm_uncertainty)
     floors = refine_floor(problem, selection.final, remaining, run_data.kinematics, product, threshold,
                           expected, _channels(baseline_prediction), rack.position_mm)
     channels = channel_reports(problem, remaining, floors)
@@ -217,15 +227,19 @@ def prepare(run_data: RunData, product: Product, rack: RackGeometry,
             baseline_prediction: Prediction | Mapping[str, np.ndarray],
             effects: Iterable[EffectSpec] | None = None,
             plugins: Sequence[str | os.PathLike] | None = None, model_form: bool = False,
-            other: tuple[str, Mapping[str, np.ndarray]] | None = None) -> Problem:
+            other: tuple[str, Mapping[str, np.ndarray]] | None = None,
+            space_sigma: Mapping[str, float] | None = None) -> Problem:
     """The run's diagnosis problem: residual channels, their noise models, candidate terms
     (with ``model_form``, also the generic terms of :mod:`~rackqc.pipeline.diagnose.model_form`;
-    ``other``: (model name, its prediction) for the difference of the two as such a term)."""
+    ``other``: (model name, its prediction) for the difference of the two as such a term;
+    ``space_sigma``: per channel the σ_s the CMM's uncertainty explains, for the constant gain's
+    correction of regression dilution, :func:`~rackqc.pipeline.diagnose.model_form.gain_dilution`)."""
     predicted = _channels(baseline_prediction)
     ctx = EffectContext(run_data.kinematics, product, rack, predicted)
     candidates = resolve_effects(effects, product, plugins)
     if model_form:
-        candidates += model_form_terms(predicted, other[1] if other else None, other[0] if other else "")
+        dilution = gain_dilution(prediction_space_values(product, rack), space_sigma) if space_sigma else None
+        candidates += model_form_terms(predicted, other[1] if other else None, other[0] if other else "", dilution)
     return build_problem(raw_residuals(run_data, predicted), ctx, candidates)
 
 

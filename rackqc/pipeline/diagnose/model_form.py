@@ -11,7 +11,7 @@ tooth-space interval of length Δ:
 ============================  ==========================================  ======================
 term                          contribution                                 says
 ============================  ==========================================  ======================
-``gain``                      g · b                                        a gain on the prediction
+``gain``                      ((1 − λ)·g − λ) · b                          a gain on the prediction
 ``gain_along_stroke``         g · (s/s_half) · (b − b̄)                     a gain varying along the stroke
 ``gain_in_time``              g · (2t/T − 1) · (b − b̄)                     a gain varying in time
 ``position_shift``            b(s + δ) − b(s), along each stroke           the CMM's and the bench's
@@ -22,7 +22,16 @@ term                          contribution                                 says
 ============================  ==========================================  ======================
 
 (b − b̄: the file's zero is a nuisance offset, and a gain times a constant would be a drift or a
-shape of its own.) The smoothstep blend 3u² − 2u³ of neighbouring values differs from the linear
+shape of its own.)
+
+The constant gain is corrected for regression dilution (errors in variables). b is the prediction
+from the CMM's values, so it carries the CMM's per-space error e (σ_s per space, what the CMM's
+stated uncertainty explains, :mod:`cmm`), and the residual measured − b carries −e: a least-squares
+coefficient c of b reads E[c] = (1 − λ)·g − λ, λ = σ_s² / var(v) with v the prediction's per-space
+values (:func:`gain_dilution`), which pulls a positive gain towards zero and pushes a negative one
+away (−0.054 on the yoke of clean gear sets, docs/diagnosis.md). The term is that affine function of
+g, so the fit returns g itself and the amplitude test asks whether g, not c, differs from zero. The
+gains varying along the stroke or in time need no correction: their weights average to zero. The smoothstep blend 3u² − 2u³ of neighbouring values differs from the linear
 one by u(1−u)(2u−1)·Δv, Δv = b'·Δ: ``engagement_shape`` with a = 1.
 
 When another model's prediction of the same run is given (the multibody one beside the analytical
@@ -56,10 +65,11 @@ KINDS = tuple(_PARAMETERS)
 
 
 class ModelForm(Effect):
-    """One model-form term on one channel (module docstring)."""
+    """One model-form term on one channel (module docstring); ``dilution``: λ of the constant gain
+    (:func:`gain_dilution`; 0: uncorrected)."""
 
-    def __init__(self, kind: str, channel: str):
-        self.kind, self.channel = kind, channel
+    def __init__(self, kind: str, channel: str, dilution: float = 0.0):
+        self.kind, self.channel, self.dilution = kind, channel, float(dilution)
         self.name = f"{PREFIX}{kind}:{channel_of(channel).short}"
         self.physics = f"model form: {kind.replace('_', ' ')} of the {channel_of(channel).label} prediction"
         self.channels = (channel,)
@@ -79,7 +89,32 @@ class ModelForm(Effect):
         b = np.asarray(ctx.baseline[self.channel], float)
         if self.kind == "position_shift":
             return {self.channel: self._strokes(ctx, b).shifted(params["delta"]) - b}
-        return {self.channel: _regressors(self.kind, ctx, b) @ np.array([params[p.name] for p in self.parameters])}
+        coefficients = np.array([params[p.name] for p in self.parameters])
+        if self.kind == "gain":
+            coefficients = (1.0 - self.dilution) * coefficients - self.dilution
+        return {self.channel: _regressors(self.kind, ctx, b) @ coefficients}
+
+
+#: λ at most: beyond it the CMM's error is as large as the prediction's own spread, and a gain
+#: cannot be told from it (the correction 1/(1 − λ) would only amplify noise).
+MAX_DILUTION = 0.5
+
+
+def gain_dilution(space_values: Mapping[str, np.ndarray], space_sigma: Mapping[str, float]) -> dict[str, float]:
+    """Per channel, λ = σ_s² / var(v): the share of the spread of the prediction's per-space values v
+    (channel units, one a tooth space: ``per_space_values`` of the CMM report) that is the CMM's own
+    error of σ_s per space (``space_sigma``: what the CMM's stated uncertainty explains,
+    :func:`~rackqc.pipeline.diagnose.cmm.expected_space_sigma`). Clipped to [0, MAX_DILUTION]; 0 where
+    either is unknown."""
+    out = {}
+    for channel, values in space_values.items():
+        v = np.asarray(values, float)
+        v = v[np.isfinite(v)]
+        sigma = float(space_sigma.get(channel, float("nan")))
+        spread = float(np.var(v, ddof=1)) if len(v) > 2 else float("nan")
+        ok = np.isfinite(sigma) and np.isfinite(spread) and spread > 0
+        out[channel] = float(np.clip(sigma * sigma / spread, 0.0, MAX_DILUTION)) if ok else 0.0
+    return out
 
 
 def _regressors(kind: str, ctx: EffectContext, b: np.ndarray) -> np.ndarray:
@@ -88,7 +123,7 @@ def _regressors(kind: str, ctx: EffectContext, b: np.ndarray) -> np.ndarray:
     s = np.asarray(kin.rack_position_mm, float)
     centred = b - np.nanmean(b)
     if kind == "gain":
-        return b[:, None]
+        return b[:, None]       # the coefficient (1 − λ)·g − λ: see ModelForm.contribution
     if kind == "gain_along_stroke":
         return (s / max(np.nanmax(np.abs(s)), 1e-9) * centred)[:, None]
     if kind == "gain_in_time":
@@ -180,14 +215,49 @@ class ModelDifference(ModelForm):
 
 
 def model_form_terms(channels, other: Mapping[str, np.ndarray] | None = None,
-                     other_model: str = "multibody") -> list[ModelForm]:
+                     other_model: str = "multibody", dilution: Mapping[str, float] | None = None) -> list[ModelForm]:
     """Every model-form term for the channels of ``channels`` it is built for; with ``other`` (another
-    model's prediction of the same samples), also the difference of the two as a term per channel."""
-    terms = [ModelForm(kind, ch) for ch in CHANNELS if ch in channels for kind in KINDS]
+    model's prediction of the same samples), also the difference of the two as a term per channel;
+    ``dilution``: per channel λ of the constant gain (:func:`gain_dilution`; none: uncorrected)."""
+    terms = [ModelForm(kind, ch, (dilution or {}).get(ch, 0.0) if kind == "gain" else 0.0)
+             for ch in CHANNELS if ch in channels for kind in KINDS]
     if other is not None:
         terms += [ModelDifference(ch, np.asarray(other[ch], float) - np.asarray(channels[ch], float), other_model)
                   for ch in CHANNELS if ch in channels and ch in other]
     return terms
+
+
+def profiled_gains(problem, selection, threshold: float):
+    """The selection with each channel's constant gain it left out looked at again, the CMM scatter σ_s
+    profiled under "without it" and "with it" (:func:`~rackqc.pipeline.diagnose.confirm.profiled_criterion`,
+    the test the selection confirms its terms by): the gain joins when it passes there and is plausible.
+
+    Why only the gain: its regressor b is the per-space values interpolated, so a gain's signal g·v is
+    itself per-space scatter, and the selection's noise model, whose σ_s is estimated from the residual
+    before any term, takes it for CMM scatter: a +30 % roll gain raised σ_s threefold (0.0059° against
+    0.0019° clean) and so the gain's standard error, and it missed the ΔBIC threshold (−9.7, −8.5)."""
+    from dataclasses import replace
+
+    from rackqc.pipeline.diagnose.confirm import profiled_criterion
+    from rackqc.pipeline.diagnose.fit import fit_model
+    from rackqc.pipeline.diagnose.selection import Selection, _as_selected, _candidate
+
+    for channel in CHANNELS:
+        name = f"{PREFIX}gain:{channel_of(channel).short}"
+        if name not in problem.terms or name in selection.selected:
+            continue
+        names = [*selection.selected, name]
+        starts = {n: selection.final.fits[n].params for n in selection.selected if not problem.terms[n].linear}
+        fit = fit_model(problem, names, starts=starts)
+        candidate = _candidate(problem, name, selection.final, fit, len(names))
+        criterion = profiled_criterion(problem, name, fit)
+        if not (candidate.plausible and criterion <= threshold):
+            continue
+        joined = replace(_as_selected(problem, candidate, fit), criterion=criterion)
+        chosen = [_as_selected(problem, c, fit) for c in selection.candidates if c.selected]
+        rest = [c for c in selection.candidates if not c.selected and c.name != name]
+        selection = Selection(tuple(names), selection.base, fit, (*chosen, joined, *rest))
+    return selection
 
 
 def is_model_form(name: str) -> bool:

@@ -1,0 +1,76 @@
+"""Issue 13, part 2: the constant gain on a channel's prediction, fitted without regression dilution
+and reported as model form.
+
+The baseline is the prediction from the CMM's values, which carry the CMM's per-space error; the
+bench is generated independently of that: its yoke travel and roll follow (1 + g) × the prediction
+from the TRUE rack (the generator's truth), the sensor noise kept. Graded against that truth.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rackqc.pipeline.diagnose import diagnose
+from rackqc.pipeline.diagnose.cmm import expected_space_sigma
+from rackqc.pipeline.diagnose.diagnosis import prepare
+from rackqc.pipeline.diagnose.fit import fit_model
+from rackqc.sample_data.plant import generate_plant
+
+from diagnose.rates import with_gain   # tests/diagnose/rates.py: the gain rows' generator
+
+#: Clean gear sets for the bias: 2 channels each, so the mean of 2·N z-scores has σ 1/√(2N).
+N_CLEAN = 48
+#: |mean z| allowed: 3.1 σ of the mean of 96 z-scores (0.32). Corrected, 48 clean gear sets of three
+#: seeds read +0.02 to +0.11; uncorrected −0.61 to −0.88 (a scratch run of both fits, seeds 101, 202, 303).
+BIAS_LIMIT = 3.1 / np.sqrt(2 * N_CLEAN)
+N_GAIN = 4
+GAINS = (0.3, -0.3)
+CHANNELS = {"yoke_position": "yoke", "rack_roll": "roll"}
+
+
+@pytest.fixture(scope="module")
+def clean_cases(tmp_path_factory, read_plant, seed_for):
+    seed = seed_for("constant_gain", str(N_CLEAN))
+    out = tmp_path_factory.mktemp("constant_gain")
+    generate_plant(out, N_CLEAN, seed)
+    return read_plant(out, seed)
+
+
+def test_the_constant_gain_reads_zero_on_clean_gear_sets(clean_cases):
+    """Fitted alone on each clean gear set, the gain's z-score g/σ averages zero (the uncorrected fit
+    read −0.96 σ on the yoke: the prediction's own CMM error diluted it)."""
+    z = []
+    for case in clean_cases:
+        problem = prepare(case.run, case.product, case.rack, case.prediction(), [], model_form=True,
+                          space_sigma=expected_space_sigma(case.product, case.rack))
+        for short in CHANNELS.values():
+            name = f"model_form:gain:{short}"
+            fit = fit_model(problem, [name]).fits[name]
+            z.append(fit.params["g"] / fit.stderr["g"])
+    assert len(z) >= 2 * (N_CLEAN - 2)
+    assert abs(np.mean(z)) < BIAS_LIMIT, f"{clean_cases[0].label()}: mean z {np.mean(z):.2f}, {np.round(z, 2)}"
+
+
+def test_no_gain_is_reported_on_clean_gear_sets(clean_cases):
+    for case in clean_cases[:8]:
+        d = diagnose(case.run, case.product, case.rack, case.prediction())
+        assert d.missing == () and not [u for u in d.unexplained if u.domain == "model_form"], \
+            f"{case.label()}: {d.missing}, {[u.description for u in d.unexplained]}"
+
+
+@pytest.mark.parametrize("gain", GAINS)
+def test_a_30_percent_gain_is_reported_as_model_form_and_no_effect_is_concluded(clean_cases, gain):
+    found = []
+    for case in clean_cases[:N_GAIN]:
+        d = diagnose(with_gain(case, gain).run, case.product, case.rack, case.prediction())
+        assert d.missing == (), f"{case.label()}: a {gain:+.0%} gain taken for {d.missing}"
+        roll = [u for u in d.unexplained if u.domain == "model_form" and u.detail["term"] == "gain"
+                and u.channel == "rack_roll"]
+        if roll:
+            # Within a third of the gain: its σ is 0.06-0.08 here (the selection's σ_s, inflated by the gain).
+            assert roll[0].detail["params"]["g"] == pytest.approx(gain, abs=0.1), f"{case.label()}: {roll[0]}"
+            assert f"gain of {1 + roll[0].detail['params']['g']:.3g}" in roll[0].description
+        found.append(bool(roll))
+    # +30 %: 8 of 20 before the second look with σ_s profiled, 20 of 20 after (rates.py, docs/diagnosis.md).
+    assert sum(found) >= N_GAIN - 1, f"{clean_cases[0].label()}: the {gain:+.0%} roll gain found in {found}"
