@@ -14,7 +14,8 @@ import json
 from collections.abc import Mapping
 
 #: Part of every input hash: a change of the method or of the stage's rows makes everything due again.
-#: diagnosis-4: each baseline's diagnosis holds the other baseline's prediction of the run.
+#: diagnosis-4: each baseline's diagnosis holds the other baseline's prediction of the run, and the constant
+#: gain is fitted without regression dilution and tested again with σ_s profiled (docs/diagnosis.md).
 RULES_VERSION = "diagnosis-4"
 #: The baseline model versions (no effects) whose predictions of a run compete with each other: each
 #: one's diagnosis gets the other's stored prediction of the same run as a model-form term.

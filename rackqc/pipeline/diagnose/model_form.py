@@ -22,7 +22,8 @@ term                          contribution                                 says
 ============================  ==========================================  ======================
 
 (b − b̄: the file's zero is a nuisance offset, and a gain times a constant would be a drift or a
-shape of its own.)
+shape of its own.) The smoothstep blend 3u² − 2u³ of neighbouring values differs from the linear
+one by u(1−u)(2u−1)·Δv, Δv = b'·Δ: ``engagement_shape`` with a = 1.
 
 The constant gain is corrected for regression dilution (errors in variables). b is the prediction
 from the CMM's values, so it carries the CMM's per-space error e (σ_s per space, what the CMM's
@@ -31,8 +32,7 @@ coefficient c of b reads E[c] = (1 − λ)·g − λ, λ = σ_s² / var(v) with 
 values (:func:`gain_dilution`), which pulls a positive gain towards zero and pushes a negative one
 away (−0.054 on the yoke of clean gear sets, docs/diagnosis.md). The term is that affine function of
 g, so the fit returns g itself and the amplitude test asks whether g, not c, differs from zero. The
-gains varying along the stroke or in time need no correction: their weights average to zero. The smoothstep blend 3u² − 2u³ of neighbouring values differs from the linear
-one by u(1−u)(2u−1)·Δv, Δv = b'·Δ: ``engagement_shape`` with a = 1.
+gains varying along the stroke or in time need no correction: their weights average to zero.
 
 When another model's prediction of the same run is given (the multibody one beside the analytical
 baseline), ``model_difference`` g · (b_other − b) competes as well (:class:`ModelDifference`): g ≈ 1
