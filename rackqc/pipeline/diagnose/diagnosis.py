@@ -173,8 +173,12 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True, other=other)
     selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
     shift = frame_shift(selection)
+    # A frame shift moves every channel the CMM reaches by the same δ; when another channel's own δ
+    # excludes it, the shift is one channel's model form (the multibody roll's), and moving the run's
+    # positions would put the noise model and the catalogue effects off the CMM's true frame.
+    contradiction = None if shift is None else shift_contradiction(selection, shift)
     shift_findings: tuple[Structure, ...] = ()
-    if shift is not None:
+    if shift is not None and contradiction is None:
         # The bench's position frame is off the CMM's: the rack's per-space scatter reaches the bench at
         # the shifted positions too, so the whole diagnosis is made again in the CMM's frame (a noise model
         # left in the bench's frame holds a per-space slope pattern a pinion pattern half follows).
@@ -201,7 +205,8 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     channels = channel_reports(problem, remaining, floors)
     unexplained = unexplained_structure(problem, selection, remaining, floors, run_data.kinematics, product, rack)
     missing = tuple(c.name for c in selection.candidates if c.selected and c.plausible and not is_model_form(c.name))
-    unexplained = tuple(sorted(shift_findings + model_form_findings(problem, selection) + unexplained,
+    unexplained = tuple(sorted(shift_findings + model_form_findings(problem, selection, contradiction=contradiction)
+                               + unexplained,
                                key=_report_order))
     kin = run_data.kinematics
     phase = mesh_phase(kin.pinion_angle_deg, kin.rack_position_mm, rack.position_mm, product.pinion.teeth)
@@ -299,16 +304,24 @@ def model_form_handicap(name: str) -> float:
 
 
 def model_form_findings(problem: Problem, selection: Selection,
-                        which: Callable[[str], bool] = lambda name: True) -> tuple[Structure, ...]:
+                        which: Callable[[str], bool] = lambda name: True,
+                        contradiction: Contradiction | None = None) -> tuple[Structure, ...]:
     """The selected model-form terms (those ``which`` names), in words, under ``unexplained``
-    (domain ``model_form``)."""
+    (domain ``model_form``); a ``position_shift`` that ``contradiction`` refuses as a frame shift is
+    worded as its channel's own offset (:func:`channel_shift_words`)."""
     out = []
     for c in selection.candidates:
         if c.selected and c.plausible and is_model_form(c.name) and which(c.name):
             term = problem.terms[c.name].effect
-            out.append(Structure(term.channel, "model_form", describe(term, c.params, c.explained_fraction),
-                                 c.explained_fraction, {"term": term.kind, "params": dict(c.params),
-                                                        "stderr": dict(c.stderr), "criterion": c.criterion}))
+            detail = {"term": term.kind, "params": dict(c.params), "stderr": dict(c.stderr), "criterion": c.criterion}
+            if contradiction is not None and term.kind == "position_shift":
+                text = channel_shift_words(term.channel, c.params["delta"], c.explained_fraction, contradiction)
+                detail["frame_contradicted_by"] = {"channel": SHORT_NAMES[contradiction.channel],
+                                                   "delta": contradiction.delta_mm,
+                                                   "stderr": contradiction.stderr_mm}
+            else:
+                text = describe(term, c.params, c.explained_fraction)
+            out.append(Structure(term.channel, "model_form", text, c.explained_fraction, detail))
     return tuple(out)
 
 
@@ -330,6 +343,45 @@ def frame_shift(selection: Selection) -> float | None:
         return None
     weights = [1.0 / e ** 2 if np.isfinite(e) and e > 0 else 1.0 for _, e in shifts]
     return float(np.average([d for d, _ in shifts], weights=weights))
+
+
+#: A frame shift is refused when another channel's δ differs from it by more than this fraction of it
+#: (plus 3 of that δ's standard errors). Measured (docs/diagnosis.md): true frame shifts of 0.3-0.6 mm
+#: read the same δ on yoke travel and roll to within 13 % of it; the multibody baseline's roll shifts
+#: (+0.05 to +0.29 mm) meet a yoke δ of 0.00-0.03 mm, the yoke shifts (0.65, 0.90 mm) a roll δ of 0.01-0.02 mm.
+FRAME_AGREEMENT = 0.5
+
+
+@dataclass(frozen=True)
+class Contradiction:
+    """The channel whose own position shift excludes the frame shift the others selected: its δ (mm)
+    and that δ's standard error (mm)."""
+
+    channel: str
+    delta_mm: float
+    stderr_mm: float
+
+
+def shift_contradiction(selection: Selection, shift_mm: float) -> Contradiction | None:
+    """The first channel whose ``position_shift`` estimate (selected or from its last trial fit) excludes
+    a frame shift of ``shift_mm``: |δ − shift| > :data:`FRAME_AGREEMENT`·|shift| + 3σ_δ (None: every
+    channel agrees, or none can tell: an estimate without a finite σ says nothing)."""
+    for c in selection.candidates:
+        if _kind(c.name) != "position_shift":
+            continue
+        delta, stderr = c.params["delta"], c.stderr.get("delta", float("nan"))
+        if np.isfinite(stderr) and abs(delta - shift_mm) > FRAME_AGREEMENT * abs(shift_mm) + 3.0 * stderr:
+            return Contradiction(c.channels[0], float(delta), float(stderr))
+    return None
+
+
+def channel_shift_words(name: str, delta_mm: float, explained: float, contradiction: Contradiction) -> str:
+    """A position shift on one channel that another channel refuses, in words."""
+    other = channel(contradiction.channel).label
+    return (f"the {channel(name).label} prediction fits best read {delta_mm:+.3g} mm along the stroke, but the "
+            f"{other} shows {contradiction.delta_mm:+.3g} ± {contradiction.stderr_mm:.2g} mm: not the bench's and "
+            f"the CMM's frames (they would move both), the model's own {channel(name).label} form is off, "
+            f"not a physical effect ({100 * explained:.0f} % of the structure)")
 
 
 def in_cmm_frame(run_data: RunData, predicted: Mapping[str, np.ndarray],
