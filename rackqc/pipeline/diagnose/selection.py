@@ -118,18 +118,26 @@ def forward_select(problem: Problem, names: list[str] | None = None,
         passing = [seen[n] for n in remaining if seen[n].plausible and seen[n].criterion <= threshold]
         if not passing:
             break
-        best = min(passing, key=lambda c: c.criterion + (handicap(c.name) if handicap else 0.0))
-        names_now = selected + [best.name]
-        # The screening fit is exact unless a selected term entered by its tangent.
-        exact = trials[best.name] if all(f.tangent_of is None for f in fixed) else \
-            fit_model(problem, names_now, starts=_warm(problem, names_now, warm))
-        checked = _candidate(problem, best.name, current, exact, step)
-        if not (checked.plausible and checked.criterion <= threshold):
+        # Best first; one whose exact refit fails (a gain the tangents kept inside its bounds goes to
+        # one) is out of this step, and the next passing candidate is checked: it used to end the
+        # selection, which left every other passing effect out (a runout at ΔBIC −10,000 on the
+        # multibody baseline's residual behind a roll gain pinned at −1).
+        joined = None
+        for best in sorted(passing, key=lambda c: c.criterion + (handicap(c.name) if handicap else 0.0)):
+            names_now = selected + [best.name]
+            # The screening fit is exact unless a selected term entered by its tangent.
+            exact = trials[best.name] if all(f.tangent_of is None for f in fixed) else \
+                fit_model(problem, names_now, starts=_warm(problem, names_now, warm))
+            checked = _candidate(problem, best.name, current, exact, step)
             seen[best.name] = checked
+            if checked.plausible and checked.criterion <= threshold:
+                joined = best.name, names_now, exact
+                break
+        if joined is None:
             break
-        seen[best.name] = checked
+        best_name, names_now, exact = joined
         selected, current = names_now, exact
-        remaining.remove(best.name)
+        remaining.remove(best_name)
         for n in selected:
             if not problem.terms[n].linear:
                 warm[n] = current.fits[n].params
