@@ -104,17 +104,30 @@ def forward_select(problem: Problem, names: list[str] | None = None,
     selected: list[str] = []
     seen: dict[str, Candidate] = {}
     warm: dict[str, dict[str, float]] = {}
+    steady: set[str] = set()          # nonlinear candidates screened by their tangent at warm[name]
     step = 0
     while remaining:
         step += 1
         # The selected terms as the screening sees them: nonlinear ones by their tangent at the current fit.
         fixed = [problem.terms[n].linearized(current.values[n]) for n in selected]
-        trials = {}
+        trials, by_tangent = {}, set()
         for name in remaining:
-            trials[name] = fit_model(problem, fixed + [problem.terms[name]], starts=_warm(problem, [name], warm))
-            if not problem.terms[name].linear:
-                warm[name] = trials[name].fits[name].params
+            term = problem.terms[name]
+            if name in steady:
+                # A nonlinear candidate whose last exact fit was plausible is screened by its tangent there
+                # (a linear fit, ~1 ms against ~5 ms): exact for a runout (its tangent spans sine and
+                # cosine), second order in the step for a position shift; the one that joins is refitted
+                # exactly below. A plausible amplitude is significant, so the tangent is not degenerate.
+                trials[name] = fit_model(problem, fixed + [term.linearized(_vector(term, warm[name]))])
+                by_tangent.add(name)
+            else:
+                trials[name] = fit_model(problem, fixed + [term], starts=_warm(problem, [name], warm))
             seen[name] = _candidate(problem, name, current, trials[name], step)
+            if not term.linear and name not in by_tangent:
+                warm[name] = trials[name].fits[name].params
+                steady.discard(name)
+                if seen[name].plausible:
+                    steady.add(name)
         passing = [seen[n] for n in remaining if seen[n].plausible and seen[n].criterion <= threshold]
         if not passing:
             break
@@ -126,7 +139,7 @@ def forward_select(problem: Problem, names: list[str] | None = None,
         for best in sorted(passing, key=lambda c: c.criterion + (handicap(c.name) if handicap else 0.0)):
             names_now = selected + [best.name]
             # The screening fit is exact unless a selected term entered by its tangent.
-            exact = trials[best.name] if all(f.tangent_of is None for f in fixed) else \
+            exact = trials[best.name] if all(f.tangent_of is None for f in fixed) and best.name not in by_tangent else \
                 fit_model(problem, names_now, starts=_warm(problem, names_now, warm))
             checked = _candidate(problem, best.name, current, exact, step)
             seen[best.name] = checked
@@ -162,6 +175,10 @@ def _confirm(problem: Problem, selected: list[str], current: ModelFit, seen: dic
         selected = [n for n in selected if n != worst]
         current = fit_model(problem, selected, starts=_warm(problem, selected, warm))
     return selected, current
+
+
+def _vector(term, params: dict[str, float]) -> np.ndarray:
+    return np.array([params[n] for n in term.names], dtype=float)
 
 
 def _warm(problem: Problem, names: list[str], warm: dict) -> dict:
