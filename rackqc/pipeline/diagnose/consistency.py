@@ -143,7 +143,10 @@ def _without(problem: Problem, selection: Selection, kept: list[str], notes: dic
     """The selection refitted with ``kept``; the dropped ones (``notes``: why) stay as candidates."""
     if not notes:
         return selection
-    final = fit_model(problem, kept)
+    # From the selection's own solution: the kept terms barely move when one is dropped, and the default
+    # spread of starts (4 a phase, every combination of the nonlinear terms) cost a multibody pair ~0.1 s.
+    final = fit_model(problem, kept, starts={n: selection.final.fits[n].params for n in kept
+                                             if not problem.terms[n].linear})
     candidates = []
     for c in selection.candidates:
         if c.name in notes:
