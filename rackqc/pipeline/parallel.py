@@ -15,6 +15,7 @@ this process, so on other machines they must see the same paths (docs/performanc
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
 import os
 import uuid
@@ -72,8 +73,16 @@ class Pool:
             future.cancel()
 
 
+#: glibc malloc in a worker: blocks below this many bytes come from the heap (default 128 kB, then
+#: raised by glibc only as large blocks are freed), and up to the second figure of free heap is kept.
+MALLOC_MMAP_THRESHOLD_BYTES = 32 * 2 ** 20
+MALLOC_TRIM_THRESHOLD_BYTES = 64 * 2 ** 20
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3        # mallopt's parameter numbers (malloc.h)
+
+
 def _in_worker(fn: Callable, item, *args):
     _one_blas_thread()
+    malloc_thresholds()
     return fn(item, *args)
 
 
@@ -82,6 +91,23 @@ def _one_blas_thread() -> None:
     # Whatever started the worker process: the workers already fill the cores, and a fit's last
     # digits depend on BLAS's thread count, which would make the pool's results differ from Dask's.
     threadpool_limits(1)
+
+
+@cache
+def malloc_thresholds() -> bool:
+    """Raise glibc's mmap and trim thresholds in this process, once (False: not glibc, left as it is).
+
+    A fresh worker hands every numpy temporary above 128 kB (one 6,000-sample block of a diagnosis,
+    a model's stroke arrays) back to the system when it is freed and faults it in again the next
+    time: measured at 3-6 % of a diagnosis' CPU (docs/performance.md, "Diagnosis"). mallopt here
+    rather than MALLOC_*_ environment variables: glibc reads those when a process starts, and the
+    forkserver the workers fork from may have been started by an earlier stage."""
+    try:
+        mallopt = ctypes.CDLL(None).mallopt
+    except (OSError, AttributeError):
+        return False
+    return bool(mallopt(_M_MMAP_THRESHOLD, MALLOC_MMAP_THRESHOLD_BYTES)) and \
+        bool(mallopt(_M_TRIM_THRESHOLD, MALLOC_TRIM_THRESHOLD_BYTES))
 
 
 @contextmanager
