@@ -70,3 +70,43 @@ def test_model_form_terms_stay_out_of_the_candidates_and_the_json_contract(tmp_p
     data = runs[0][1].to_dict()
     assert not [c for c in data["candidates"] if c["effect"].startswith("model_form:")]
     assert {"model_form"} <= {u["domain"] for u in data["unexplained"]}
+
+
+def test_a_shift_one_channel_refuses_is_that_channels_form_and_no_second_pass(tmp_path, read_plant, seed_for,
+                                                                             monkeypatch):
+    """A frame shift moves yoke travel and roll alike (diagnosis.shift_contradiction): a roll baseline
+    read 0.4 mm off while the yoke's is not (what the multibody baseline's roll does) is reported as the
+    roll's own form, nothing concluded, and the run is not moved into another frame; a true frame shift
+    still is (the model_errors plant above)."""
+    import numpy as np
+
+    from rackqc.pipeline.diagnose import diagnosis
+    from rackqc.pipeline.diagnose.model_form import shifted_along_stroke
+
+    moves = []
+    real = diagnosis.in_cmm_frame
+    monkeypatch.setattr(diagnosis, "in_cmm_frame", lambda *a: moves.append(a[2]) or real(*a))
+    seed = seed_for("one channel shifted")
+    generate_plant(tmp_path / "clean", 2, seed)
+    for case in read_plant(tmp_path / "clean", seed):
+        kin = case.run.kinematics
+        baseline = case.prediction().channels()
+        baseline["rack_roll"] = shifted_along_stroke(np.asarray(baseline["rack_roll"], float),
+                                                     np.asarray(kin.rack_position_mm, float),
+                                                     np.asarray(kin.direction), 0.4)
+        moves.clear()
+        d = diagnose(case.run, case.product, case.rack, baseline)
+        assert d.missing == (), f"{case.label()}: the roll's shift taken for {d.missing}"
+        shift = [u for u in d.unexplained if u.domain == "model_form" and u.detail["term"] == "position_shift"]
+        assert shift and shift[0].channel == "rack_roll", f"{case.label()}: {[u.detail for u in d.unexplained]}"
+        assert shift[0].detail["params"]["delta"] == pytest.approx(-0.4, abs=0.08), case.label()
+        assert shift[0].detail["frame_contradicted_by"]["channel"] == "yoke", case.label()
+        assert "not the bench's and the CMM's frames" in shift[0].description
+        assert moves == [], f"{case.label()}: moved into a frame by {moves}"
+    seed = seed_for("frame shifted")
+    generate_plant(tmp_path / "shifted", 2, seed, model_errors=("position_shift",))
+    for case in read_plant(tmp_path / "shifted", seed):
+        moves.clear()
+        d = diagnose(case.run, case.product, case.rack, case.prediction())
+        assert len(moves) == 1, f"{case.label()}: a frame shift not re-registered"
+        assert not [u for u in d.unexplained if "frame_contradicted_by" in u.detail], case.label()
