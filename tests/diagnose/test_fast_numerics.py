@@ -261,3 +261,16 @@ def test_a_nonlinear_terms_tangent_is_made_once_a_point_and_is_the_tangent_at_th
         np.testing.assert_allclose(other.contribution(values)["yoke_position"], exact, atol=0.05)
     np.testing.assert_allclose(other.contribution(np.array([6.0, 130.0]))["yoke_position"],
                                runout.contribution(np.array([6.0, 130.0]))["yoke_position"], atol=1e-9)
+
+
+@pytest.mark.parametrize("start", [(4.0, 10.0), (9.0, 75.0)])
+def test_a_runout_screened_by_its_tangent_elsewhere_gains_what_its_exact_fit_gains(problem, start):
+    """forward_select screens a nonlinear candidate by its tangent at its last exact fit. For a runout
+    e·sin(θ + ψ) the tangent anywhere with e ≠ 0 spans sine and cosine, so the linear fit is the exact
+    one: the same χ² (what the criterion reads), ~30° and 50 % away from the fitted point."""
+    others = ["rack_bow", "yoke_friction"]
+    exact = fit_model(problem, others + ["pinion_runout"])
+    tangent = problem.terms["pinion_runout"].linearized(np.array(start))
+    screened = fit_model(problem, [problem.terms[n] for n in others] + [tangent])
+    assert screened.chi2 == pytest.approx(exact.chi2, rel=1e-7)
+    assert screened.chi2 < fit_model(problem, others).chi2 - 100      # the runout is in the residual
