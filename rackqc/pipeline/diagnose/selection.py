@@ -120,7 +120,12 @@ def forward_select(problem: Problem, names: list[str] | None = None,
                 # exactly below. A plausible amplitude is significant, so the tangent is not degenerate.
                 trials[name] = fit_model(problem, fixed + [term.linearized(_vector(term, warm[name]))])
                 by_tangent.add(name)
-            else:
+                if trials[name].chi2 > current.chi2:
+                    # Worse than without it: the point is too far from where the term now fits for its
+                    # tangent (its intercept is the contribution there), so it is fitted exactly again.
+                    steady.discard(name)
+                    by_tangent.discard(name)
+            if name not in by_tangent:
                 trials[name] = fit_model(problem, fixed + [term], starts=_warm(problem, [name], warm))
             seen[name] = _candidate(problem, name, current, trials[name], step)
             if not term.linear and name not in by_tangent:
