@@ -17,7 +17,10 @@ small real effect's share.)
 While candidates are screened, the nonlinear effects already selected enter by
 their tangent at the current fit (exact to second order, and exact for an
 effect like runout whose tangent spans the effect); the model a candidate
-joins is then refitted exactly.
+joins is then refitted exactly. A nonlinear candidate is itself screened by its
+tangent at its last exact fit once that fit was plausible (refitted exactly when
+the tangent does worse than no term). When the best candidate's exact refit
+fails, the next passing one is checked.
 
 Plausible: every parameter inside its bounds and none pinned at one (phases
 excepted: they wrap), and the amplitude significantly nonzero: the Wald χ² of
