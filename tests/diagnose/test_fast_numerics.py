@@ -274,3 +274,17 @@ def test_a_runout_screened_by_its_tangent_elsewhere_gains_what_its_exact_fit_gai
     screened = fit_model(problem, [problem.terms[n] for n in others] + [tangent])
     assert screened.chi2 == pytest.approx(exact.chi2, rel=1e-7)
     assert screened.chi2 < fit_model(problem, others).chi2 - 100      # the runout is in the residual
+
+
+def test_a_tangent_far_from_where_the_term_fits_is_told_by_its_linearization_error(problem):
+    """selection.linearization_error: the χ² at a tangent fit's parameters with the runout evaluated
+    exactly. Near the fit it equals the tangent's; with the phase 90° off, the tangent's solution reads
+    e·cos 90° and the exact χ² there is far above the tangent's, so the selection refits it exactly."""
+    from rackqc.pipeline.diagnose.selection import TANGENT_TOLERANCE, linearization_error
+
+    others = [problem.terms[n] for n in ("rack_bow", "yoke_friction")]
+    runout = problem.terms["pinion_runout"]
+    near = fit_model(problem, others + [runout.linearized(np.array([6.1, 41.0]))])
+    far = fit_model(problem, others + [runout.linearized(np.array([6.0, 130.0]))])
+    assert abs(linearization_error(problem, near, "pinion_runout")) < TANGENT_TOLERANCE
+    assert linearization_error(problem, far, "pinion_runout") > 100 * TANGENT_TOLERANCE

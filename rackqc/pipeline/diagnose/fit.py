@@ -77,10 +77,12 @@ def fit_model(problem: Problem, terms: Sequence[Term | str],
     return layout.result(_solve(layout.H, layout.g, layout, inverse), inverse)
 
 
-def model_residuals(problem: Problem, fit: ModelFit) -> dict[str, np.ndarray]:
-    """Per channel, at its rows: measured − predicted − offset − Σ terms, the terms evaluated exactly."""
+def model_residuals(problem: Problem, fit: ModelFit, channels: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    """Per channel (of ``channels``, default all), at its rows: measured − predicted − offset − Σ terms,
+    the terms evaluated exactly."""
     out = {}
-    for c, ch in problem.channels.items():
+    for c in problem.channels if channels is None else channels:
+        ch = problem.channels[c]
         u = ch.y.copy()
         for name in fit.terms:
             term = problem.terms[name]

@@ -19,7 +19,7 @@ their tangent at the current fit (exact to second order, and exact for an
 effect like runout whose tangent spans the effect); the model a candidate
 joins is then refitted exactly. A nonlinear candidate is itself screened by its
 tangent at its last exact fit once that fit was plausible (refitted exactly when
-the tangent does worse than no term). When the best candidate's exact refit
+its tangent's solution is not the term's: :func:`linearization_error`). When the best candidate's exact refit
 fails, the next passing one is checked.
 
 Plausible: every parameter inside its bounds and none pinned at one (phases
@@ -46,7 +46,7 @@ import numpy as np
 from scipy.special import chdtri
 
 from rackqc.pipeline.diagnose.confirm import profiled_criterion
-from rackqc.pipeline.diagnose.fit import ModelFit, TermFit, fit_model
+from rackqc.pipeline.diagnose.fit import ModelFit, TermFit, fit_model, model_residuals
 from rackqc.pipeline.diagnose.linalg import pseudo_inverse_and_rank
 from rackqc.pipeline.diagnose.problem import Problem
 
@@ -123,9 +123,12 @@ def forward_select(problem: Problem, names: list[str] | None = None,
                 # exactly below. A plausible amplitude is significant, so the tangent is not degenerate.
                 trials[name] = fit_model(problem, fixed + [term.linearized(_vector(term, warm[name]))])
                 by_tangent.add(name)
-                if trials[name].chi2 > current.chi2:
-                    # Worse than without it: the point is too far from where the term now fits for its
-                    # tangent (its intercept is the contribution there), so it is fitted exactly again.
+                gain = current.chi2 - trials[name].chi2
+                if gain < 0 or linearization_error(problem, trials[name], name) > max(TANGENT_TOLERANCE,
+                                                                                     TANGENT_SHARE * gain):
+                    # The tangent's solution is too far from its point (worse than no term, or its χ² and
+                    # parameters are not the term's there: a runout whose phase turned 90° reads as
+                    # e·cos 90° ≈ 0, not significant), so the term is fitted exactly again from its last fit.
                     steady.discard(name)
                     by_tangent.discard(name)
             if name not in by_tangent:
@@ -183,6 +186,21 @@ def _confirm(problem: Problem, selected: list[str], current: ModelFit, seen: dic
         selected = [n for n in selected if n != worst]
         current = fit_model(problem, selected, starts=_warm(problem, selected, warm))
     return selected, current
+
+
+#: A tangent screening fit stands for the exact one when the χ² with every term evaluated exactly at its
+#: parameters is within this much of its own (units of χ²), or within TANGENT_SHARE of what it gains.
+TANGENT_TOLERANCE = 1.0
+TANGENT_SHARE = 0.01
+
+
+def linearization_error(problem: Problem, trial: ModelFit, name: str) -> float:
+    """χ² of ``trial``'s parameters with every term evaluated exactly, minus the trial's own χ² (its
+    nonlinear terms by their tangents), over the channels ``name`` touches."""
+    channels = problem.channels_of(name)
+    exact = model_residuals(problem, trial, channels)
+    return sum(float(w @ w) for w in (problem.channels[c].whitener.whiten(exact[c]) for c in channels)) \
+        - sum(trial.chi2_by_channel[c] for c in channels)
 
 
 def _vector(term, params: dict[str, float]) -> np.ndarray:
