@@ -261,3 +261,30 @@ def test_a_nonlinear_terms_tangent_is_made_once_a_point_and_is_the_tangent_at_th
         np.testing.assert_allclose(other.contribution(values)["yoke_position"], exact, atol=0.05)
     np.testing.assert_allclose(other.contribution(np.array([6.0, 130.0]))["yoke_position"],
                                runout.contribution(np.array([6.0, 130.0]))["yoke_position"], atol=1e-9)
+
+
+@pytest.mark.parametrize("start", [(4.0, 10.0), (9.0, 75.0)])
+def test_a_runout_screened_by_its_tangent_elsewhere_gains_what_its_exact_fit_gains(problem, start):
+    """forward_select screens a nonlinear candidate by its tangent at its last exact fit. For a runout
+    e·sin(θ + ψ) the tangent anywhere with e ≠ 0 spans sine and cosine, so the linear fit is the exact
+    one: the same χ² (what the criterion reads), ~30° and 50 % away from the fitted point."""
+    others = ["rack_bow", "yoke_friction"]
+    exact = fit_model(problem, others + ["pinion_runout"])
+    tangent = problem.terms["pinion_runout"].linearized(np.array(start))
+    screened = fit_model(problem, [problem.terms[n] for n in others] + [tangent])
+    assert screened.chi2 == pytest.approx(exact.chi2, rel=1e-7)
+    assert screened.chi2 < fit_model(problem, others).chi2 - 100      # the runout is in the residual
+
+
+def test_a_tangent_far_from_where_the_term_fits_is_told_by_its_linearization_error(problem):
+    """selection.linearization_error: the χ² at a tangent fit's parameters with the runout evaluated
+    exactly. Near the fit it equals the tangent's; with the phase 90° off, the tangent's solution reads
+    e·cos 90° and the exact χ² there is far above the tangent's, so the selection refits it exactly."""
+    from rackqc.pipeline.diagnose.selection import TANGENT_TOLERANCE, linearization_error
+
+    others = [problem.terms[n] for n in ("rack_bow", "yoke_friction")]
+    runout = problem.terms["pinion_runout"]
+    near = fit_model(problem, others + [runout.linearized(np.array([6.1, 41.0]))])
+    far = fit_model(problem, others + [runout.linearized(np.array([6.0, 130.0]))])
+    assert abs(linearization_error(problem, near, "pinion_runout")) < TANGENT_TOLERANCE
+    assert linearization_error(problem, far, "pinion_runout") > 100 * TANGENT_TOLERANCE

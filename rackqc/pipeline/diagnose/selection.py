@@ -17,7 +17,10 @@ small real effect's share.)
 While candidates are screened, the nonlinear effects already selected enter by
 their tangent at the current fit (exact to second order, and exact for an
 effect like runout whose tangent spans the effect); the model a candidate
-joins is then refitted exactly.
+joins is then refitted exactly. A nonlinear candidate is itself screened by its
+tangent at its last exact fit once that fit was plausible (refitted exactly when
+its tangent's solution is not the term's: :func:`linearization_error`). When the best candidate's exact refit
+fails, the next passing one is checked.
 
 Plausible: every parameter inside its bounds and none pinned at one (phases
 excepted: they wrap), and the amplitude significantly nonzero: the Wald χ² of
@@ -43,7 +46,7 @@ import numpy as np
 from scipy.special import chdtri
 
 from rackqc.pipeline.diagnose.confirm import profiled_criterion
-from rackqc.pipeline.diagnose.fit import ModelFit, TermFit, fit_model
+from rackqc.pipeline.diagnose.fit import ModelFit, TermFit, fit_model, model_residuals
 from rackqc.pipeline.diagnose.linalg import pseudo_inverse_and_rank
 from rackqc.pipeline.diagnose.problem import Problem
 
@@ -104,32 +107,61 @@ def forward_select(problem: Problem, names: list[str] | None = None,
     selected: list[str] = []
     seen: dict[str, Candidate] = {}
     warm: dict[str, dict[str, float]] = {}
+    steady: set[str] = set()          # nonlinear candidates screened by their tangent at warm[name]
     step = 0
     while remaining:
         step += 1
         # The selected terms as the screening sees them: nonlinear ones by their tangent at the current fit.
         fixed = [problem.terms[n].linearized(current.values[n]) for n in selected]
-        trials = {}
+        trials, by_tangent = {}, set()
         for name in remaining:
-            trials[name] = fit_model(problem, fixed + [problem.terms[name]], starts=_warm(problem, [name], warm))
-            if not problem.terms[name].linear:
-                warm[name] = trials[name].fits[name].params
+            term = problem.terms[name]
+            if name in steady:
+                # A nonlinear candidate whose last exact fit was plausible is screened by its tangent there
+                # (a linear fit, ~1 ms against ~5 ms): exact for a runout (its tangent spans sine and
+                # cosine), second order in the step for a position shift; the one that joins is refitted
+                # exactly below. A plausible amplitude is significant, so the tangent is not degenerate.
+                trials[name] = fit_model(problem, fixed + [term.linearized(_vector(term, warm[name]))])
+                by_tangent.add(name)
+                gain = current.chi2 - trials[name].chi2
+                if gain < 0 or linearization_error(problem, trials[name], name) > max(TANGENT_TOLERANCE,
+                                                                                     TANGENT_SHARE * gain):
+                    # The tangent's solution is too far from its point (worse than no term, or its χ² and
+                    # parameters are not the term's there: a runout whose phase turned 90° reads as
+                    # e·cos 90° ≈ 0, not significant), so the term is fitted exactly again from its last fit.
+                    steady.discard(name)
+                    by_tangent.discard(name)
+            if name not in by_tangent:
+                trials[name] = fit_model(problem, fixed + [term], starts=_warm(problem, [name], warm))
             seen[name] = _candidate(problem, name, current, trials[name], step)
+            if not term.linear and name not in by_tangent:
+                warm[name] = trials[name].fits[name].params
+                steady.discard(name)
+                if seen[name].plausible:
+                    steady.add(name)
         passing = [seen[n] for n in remaining if seen[n].plausible and seen[n].criterion <= threshold]
         if not passing:
             break
-        best = min(passing, key=lambda c: c.criterion + (handicap(c.name) if handicap else 0.0))
-        names_now = selected + [best.name]
-        # The screening fit is exact unless a selected term entered by its tangent.
-        exact = trials[best.name] if all(f.tangent_of is None for f in fixed) else \
-            fit_model(problem, names_now, starts=_warm(problem, names_now, warm))
-        checked = _candidate(problem, best.name, current, exact, step)
-        if not (checked.plausible and checked.criterion <= threshold):
+        # Best first; one whose exact refit fails (a gain the tangents kept inside its bounds goes to
+        # one) is out of this step, and the next passing candidate is checked: it used to end the
+        # selection, which left every other passing effect out (a runout at ΔBIC −10,000 on the
+        # multibody baseline's residual behind a roll gain pinned at −1).
+        joined = None
+        for best in sorted(passing, key=lambda c: c.criterion + (handicap(c.name) if handicap else 0.0)):
+            names_now = selected + [best.name]
+            # The screening fit is exact unless a selected term entered by its tangent.
+            exact = trials[best.name] if all(f.tangent_of is None for f in fixed) and best.name not in by_tangent else \
+                fit_model(problem, names_now, starts=_warm(problem, names_now, warm))
+            checked = _candidate(problem, best.name, current, exact, step)
             seen[best.name] = checked
+            if checked.plausible and checked.criterion <= threshold:
+                joined = best.name, names_now, exact
+                break
+        if joined is None:
             break
-        seen[best.name] = checked
+        best_name, names_now, exact = joined
         selected, current = names_now, exact
-        remaining.remove(best.name)
+        remaining.remove(best_name)
         for n in selected:
             if not problem.terms[n].linear:
                 warm[n] = current.fits[n].params
@@ -154,6 +186,25 @@ def _confirm(problem: Problem, selected: list[str], current: ModelFit, seen: dic
         selected = [n for n in selected if n != worst]
         current = fit_model(problem, selected, starts=_warm(problem, selected, warm))
     return selected, current
+
+
+#: A tangent screening fit stands for the exact one when the χ² with every term evaluated exactly at its
+#: parameters is within this much of its own (units of χ²), or within TANGENT_SHARE of what it gains.
+TANGENT_TOLERANCE = 1.0
+TANGENT_SHARE = 0.01
+
+
+def linearization_error(problem: Problem, trial: ModelFit, name: str) -> float:
+    """χ² of ``trial``'s parameters with every term evaluated exactly, minus the trial's own χ² (its
+    nonlinear terms by their tangents), over the channels ``name`` touches."""
+    channels = problem.channels_of(name)
+    exact = model_residuals(problem, trial, channels)
+    return sum(float(w @ w) for w in (problem.channels[c].whitener.whiten(exact[c]) for c in channels)) \
+        - sum(trial.chi2_by_channel[c] for c in channels)
+
+
+def _vector(term, params: dict[str, float]) -> np.ndarray:
+    return np.array([params[n] for n in term.names], dtype=float)
 
 
 def _warm(problem: Problem, names: list[str], warm: dict) -> dict:
