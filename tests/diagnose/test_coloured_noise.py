@@ -60,3 +60,19 @@ def test_the_ar1_smoothing_is_the_recursive_filter(phi):
 
     f = np.random.default_rng(1).normal(size=7_000)
     np.testing.assert_allclose(ar1_smoothing(f, phi), lfilter([1.0], [1.0, -phi], f), rtol=1e-9, atol=1e-9)
+
+
+def test_a_slow_term_is_weighed_under_the_slowest_noise_the_run_cannot_rule_out(kin):
+    """φ 0.999 reads low within a 30 s run (0.991 on this draw): the weighing also takes the slowest φ
+    whose variogram misfit is within the 95 % band of the best, and the larger inflation counts."""
+    rng = np.random.default_rng(0)
+    s = kin.rack_position_mm
+    found = estimate_coloured(rng.normal(0.0, 0.4, len(s)) + ar1_noise(0.999, 0.4, len(s), rng), s, kin.direction, 0.4)
+    assert found is not None and found.phi < 0.995 and found.slowest is not None, found
+    slow_phi, slow_sigma = found.slowest
+    assert found.phi < slow_phi <= 1.0 - 2.0 / 3000 and slow_sigma > 0.5 * found.sigma, found
+    drift = kin.time_s.astype(float)
+    at_estimate = inflation(drift, ColouredNoise(found.phi, found.sigma), 0.4)
+    at_slowest = inflation(drift, ColouredNoise(slow_phi, slow_sigma), 0.4)
+    assert inflation(drift, found, 0.4) == pytest.approx(max(at_estimate, at_slowest))
+    assert at_slowest > 1.5 * at_estimate, (at_estimate, at_slowest)

@@ -23,6 +23,15 @@ its fitted amplitude grows by
 f its fitted contribution (offset removed): about (1 + φ)/(1 − φ) × (σ_c/σ_w)² for a slow f. The
 check divides the effect's Δχ² by it; one whose ΔBIC then misses the threshold is explained by the
 noise, not an effect (:func:`rackqc.pipeline.diagnose.consistency.drop_noise_explained`).
+
+Near the slowest noise a run can show, φ is poorly determined and read low (0.991-0.998 for a
+true 0.999 in a 30 s run), and the inflation of a slow term grows as 1/(1 − φ): at the estimate the
+weighing was too light, and a one-line "thermal drift" was concluded in 6 of 50 clean gear sets. So
+the weighing takes the slowest noise the variogram cannot rule out as well: among the φ of the grid
+at or above the estimate, those whose least-squares misfit is within the 95 % band of the best
+(misfit ≤ best × (1 + F₀.₉₅(1, m − 3)/(m − 3)), m lags: the usual F-test of one more parameter,
+reading the misfit's scatter off the best fit itself), the slowest, with its own σ_c; a term's Δχ²
+is divided by the larger of the two inflations. The report names the estimate.
 """
 
 from __future__ import annotations
@@ -41,12 +50,19 @@ _GRID = 60
 MIN_SHARE = 0.01
 
 
+#: F₀.₉₅(1, k) for k = 1 … 10: the band of misfits one more parameter allows (scipy.stats is not
+#: imported here: it costs a command ~0.5 s).
+_F95 = (161.45, 18.51, 10.13, 7.71, 6.61, 5.99, 5.59, 5.32, 5.12, 4.96)
+
+
 @dataclass(frozen=True)
 class ColouredNoise:
-    """AR(1) sensor noise of one channel: φ per sample, σ (channel unit)."""
+    """AR(1) sensor noise of one channel: φ per sample, σ (channel unit); ``slowest``: the slowest
+    (φ, σ) the run cannot rule out (module docstring), None when that is the estimate itself."""
 
     phi: float
     sigma: float
+    slowest: tuple[float, float] | None = None
 
 
 def estimate_coloured(residual: np.ndarray, rack_position_mm: np.ndarray, direction: np.ndarray,
@@ -65,38 +81,50 @@ def estimate_coloured(residual: np.ndarray, rack_position_mm: np.ndarray, direct
     diff = diff - np.polyval(np.polyfit(s[rows], diff, 1), s[rows])
     lags = np.array([lag for lag in LAGS if lag < len(diff) // 2])
     gamma = np.array([0.5 * float(np.mean((diff[lag:] - diff[:-lag]) ** 2)) for lag in lags])
-    phi, sigma2 = _fit_variogram(lags, gamma, 1.0 - SLOWEST / len(diff))
+    fits = _fit_variogram(lags, gamma, 1.0 - SLOWEST / len(diff))
+    if not fits:
+        return None
+    misfit, phi, sigma2 = min(fits)
     if not (np.isfinite(sigma2) and sigma2 > MIN_SHARE * sigma_white ** 2):
         return None
-    return ColouredNoise(float(phi), float(np.sqrt(sigma2 / 2.0)))
+    dof = max(len(lags) - 3, 1)
+    band = misfit * (1.0 + _F95[min(dof, len(_F95)) - 1] / dof)
+    slow_phi, slow_sigma2 = max((p, v) for m, p, v in fits if p >= phi and m <= band)
+    slowest = None if slow_phi == phi else (float(slow_phi), float(np.sqrt(slow_sigma2 / 2.0)))
+    return ColouredNoise(float(phi), float(np.sqrt(sigma2 / 2.0)), slowest)
 
 
-def _fit_variogram(lags: np.ndarray, gamma: np.ndarray, phi_max: float) -> tuple[float, float]:
-    """(φ, v) of γ(τ) ≈ W + v(1 − φ^τ), W and v ≥ 0 by least squares on a grid of φ ≤ phi_max."""
-    best = (float("inf"), 0.0, 0.0)
+def _fit_variogram(lags: np.ndarray, gamma: np.ndarray, phi_max: float) -> list[tuple[float, float, float]]:
+    """(misfit, φ, v) of γ(τ) ≈ W + v(1 − φ^τ), W and v ≥ 0 by least squares, for each φ ≤ phi_max of
+    the grid where both are."""
+    fits = []
     for phi in 1.0 - np.geomspace(0.3, 1.0 - phi_max, _GRID):
         design = np.column_stack([np.ones(len(lags)), 1.0 - phi ** lags])
         (white, sigma2), *_ = np.linalg.lstsq(design, gamma, rcond=None)
         if sigma2 < 0 or white < 0:
             continue
-        misfit = float(np.sum((design @ (white, sigma2) - gamma) ** 2))
-        if misfit < best[0]:
-            best = (misfit, float(phi), float(sigma2))
-    return best[1], best[2]
+        fits.append((float(np.sum((design @ (white, sigma2) - gamma) ** 2)), float(phi), float(sigma2)))
+    return fits
 
 
 def inflation(contribution: np.ndarray, noise: ColouredNoise, sigma_white: float) -> float:
-    """How much more an amplitude along ``contribution`` varies under the coloured noise (module docstring)."""
+    """How much more an amplitude along ``contribution`` varies under the coloured noise (module
+    docstring): the larger under the estimate and under the slowest noise the run allows."""
     f = np.asarray(contribution, float)
     f = f - f.mean()
     ff = float(f @ f)
     if ff <= 0:
         return 1.0
-    # R f = forward + backward exponential smoothing − f (the diagonal counted twice).
-    forward = ar1_smoothing(f, noise.phi)
-    backward = ar1_smoothing(f[::-1], noise.phi)[::-1]
-    frf = float(f @ (forward + backward - f))
-    return 1.0 + (noise.sigma / sigma_white) ** 2 * frf / ff
+    return max(1.0 + (sigma / sigma_white) ** 2 * _frf(f, phi) / ff
+               for phi, sigma in ((noise.phi, noise.sigma), *([noise.slowest] if noise.slowest else [])))
+
+
+def _frf(f: np.ndarray, phi: float) -> float:
+    """fᵀRf, R_ij = φ^|i−j|: R f is the forward and the backward exponential smoothing less f (the
+    diagonal counted twice)."""
+    forward = ar1_smoothing(f, phi)
+    backward = ar1_smoothing(f[::-1], phi)[::-1]
+    return float(f @ (forward + backward - f))
 
 
 def ar1_smoothing(f: np.ndarray, phi: float) -> np.ndarray:

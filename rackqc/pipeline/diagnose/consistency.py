@@ -132,6 +132,8 @@ def drop_noise_explained(problem: Problem, selection: Selection, coloured: Mappi
         if criteria[worst] <= threshold:
             break
         words = ", ".join(f"{c}: AR(1) φ {coloured[c].phi:.4g}, σ {coloured[c].sigma:.3g}"
+                          + (f"; as slow as φ {coloured[c].slowest[0]:.4g}, σ {coloured[c].slowest[1]:.3g} not ruled out"
+                             if coloured[c].slowest else "")
                           for c in problem.channels_of(worst) if c in coloured)
         notes[worst] = (f"explained by coloured sensor noise ({words}): ΔBIC {criteria[worst]:.1f} "
                         "with the noise's slow part weighed")
