@@ -15,7 +15,9 @@ from collections.abc import Mapping
 
 #: Part of every input hash: a change of the method or of the stage's rows makes everything due again.
 #: diagnosis-4: each baseline's diagnosis holds the other baseline's prediction of the run, and the constant
-#: gain is fitted without regression dilution and tested again with σ_s profiled (docs/diagnosis.md).
+#: gain is fitted without regression dilution and tested again with σ_s profiled; the second pass in the
+#: CMM's frame runs only for a shift both channels agree on, nonlinear candidates are screened by their
+#: tangent, and coloured noise is weighed under the slowest AR(1) noise the run allows (docs/diagnosis.md).
 RULES_VERSION = "diagnosis-4"
 #: The baseline model versions (no effects) whose predictions of a run compete with each other: each
 #: one's diagnosis gets the other's stored prediction of the same run as a model-form term.
