@@ -76,3 +76,19 @@ def test_a_slow_term_is_weighed_under_the_slowest_noise_the_run_cannot_rule_out(
     at_slowest = inflation(drift, ColouredNoise(slow_phi, slow_sigma), 0.4)
     assert inflation(drift, found, 0.4) == pytest.approx(max(at_estimate, at_slowest))
     assert at_slowest > 1.5 * at_estimate, (at_estimate, at_slowest)
+
+
+def test_the_variogram_fit_of_every_phi_at_once_is_the_least_squares_fit_of_each():
+    """The closed-form 2 × 2 solve over the whole φ grid agrees with numpy's lstsq one φ at a time."""
+    from rackqc.pipeline.diagnose.coloured import LAGS, _fit_variogram
+
+    lags = np.array(LAGS, float)
+    rng = np.random.default_rng(3)
+    gamma = 0.3 + 0.05 * (1.0 - 0.995 ** lags) + rng.normal(0.0, 0.002, len(lags))
+    fits = _fit_variogram(lags, gamma, 1.0 - 2.0 / 3000)
+    assert len(fits) > 10
+    for misfit, phi, v in fits:
+        design = np.column_stack([np.ones(len(lags)), 1.0 - phi ** lags])
+        (white, sigma2), *_ = np.linalg.lstsq(design, gamma, rcond=None)
+        assert sigma2 == pytest.approx(v, rel=1e-9, abs=1e-15) and white >= 0
+        assert float(np.sum((design @ (white, sigma2) - gamma) ** 2)) == pytest.approx(misfit, rel=1e-7, abs=1e-18)

@@ -97,14 +97,18 @@ def estimate_coloured(residual: np.ndarray, rack_position_mm: np.ndarray, direct
 def _fit_variogram(lags: np.ndarray, gamma: np.ndarray, phi_max: float) -> list[tuple[float, float, float]]:
     """(misfit, φ, v) of γ(τ) ≈ W + v(1 − φ^τ), W and v ≥ 0 by least squares, for each φ ≤ phi_max of
     the grid where both are."""
-    fits = []
-    for phi in 1.0 - np.geomspace(0.3, 1.0 - phi_max, _GRID):
-        design = np.column_stack([np.ones(len(lags)), 1.0 - phi ** lags])
-        (white, sigma2), *_ = np.linalg.lstsq(design, gamma, rcond=None)
-        if sigma2 < 0 or white < 0:
-            continue
-        fits.append((float(np.sum((design @ (white, sigma2) - gamma) ** 2)), float(phi), float(sigma2)))
-    return fits
+    # Every φ of the grid at once: for each, the 2 × 2 normal equations of [1, 1 − φ^τ] (well
+    # conditioned: the two columns differ for every φ of the grid), solved in closed form.
+    phis = 1.0 - np.geomspace(0.3, 1.0 - phi_max, _GRID)
+    u = 1.0 - phis[:, None] ** np.asarray(lags, float)[None, :]
+    m, su, suu = len(lags), u.sum(axis=1), (u * u).sum(axis=1)
+    sg, sug = float(gamma.sum()), u @ gamma
+    det = m * suu - su * su
+    white = (suu * sg - su * sug) / det
+    sigma2 = (m * sug - su * sg) / det
+    misfit = ((white[:, None] + sigma2[:, None] * u - gamma[None, :]) ** 2).sum(axis=1)
+    ok = (white >= 0) & (sigma2 >= 0)
+    return [(float(f), float(p), float(v)) for f, p, v in zip(misfit[ok], phis[ok], sigma2[ok])]
 
 
 def inflation(contribution: np.ndarray, noise: ColouredNoise, sigma_white: float) -> float:
