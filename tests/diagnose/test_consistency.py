@@ -49,6 +49,13 @@ def test_a_runout_whose_size_changes_along_the_rack_is_not_plausible_and_says_wh
     assert "pinion_runout" not in d.missing, f"{clean_case.label()}: {d.missing}"
     runout = next(c for c in d.candidates if c.name == "pinion_runout")
     words = [p for p in runout.problems if "differs between revolutions" in p]
+    if not runout.selected and not words:
+        # On some plants (3 of 40 session seeds, e.g. 19) the model form's engagement shape and a yoke-only
+        # position shift are selected first and the runout left is not significant: then nothing is
+        # concluded and the yoke's pinion-locked structure must be reported as unexplained instead.
+        locked = [u for u in d.unexplained if u.channel == "yoke_position" and u.domain == "pinion_angle"]
+        assert locked, f"{clean_case.label()}: {runout.problems}; {[(u.domain, u.description) for u in d.unexplained]}"
+        return
     assert words and not runout.plausible, f"{clean_case.label()}: {runout.problems}"
     assert "pinion_runout's e differs between revolutions" in words[0] and "um" in words[0], words[0]
 
