@@ -177,9 +177,11 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
               model: str, threshold: float, plugins: Sequence[str | os.PathLike] | None,
               cmm_uncertainty: Mapping[str, float] | None,
               other: tuple[str, Mapping[str, np.ndarray]] | None = None) -> Diagnosis:
-    expected = expected_space_sigma(product, rack, cmm_uncertainty)   # also the constant gain's dilution
+    expected = expected_space_sigma(product, rack, cmm_uncertainty)
+    # The constant gain's regression dilution: of the rack and the CMM alone, so the same in both frames.
+    dilution = gain_dilution(prediction_space_values(product, rack), expected)
     problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True, other=other,
-                      space_sigma=expected)
+                      dilution=dilution)
     selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
     shift = frame_shift(selection)
     # A frame shift moves every channel the CMM reaches by the same δ; when another channel's own δ
@@ -196,7 +198,7 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
         other = None if other is None else (other[0], in_cmm_frame(run_data, other[1], shift)[1])
         run_data = moved
         problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True, other=other,
-                          space_sigma=expected)
+                          dilution=dilution)
         selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
     selection = profiled_gains(problem, selection, threshold)
     # A pinion-locked term that differs between revolutions is told so first: that names what is wrong
@@ -233,17 +235,16 @@ def prepare(run_data: RunData, product: Product, rack: RackGeometry,
             effects: Iterable[EffectSpec] | None = None,
             plugins: Sequence[str | os.PathLike] | None = None, model_form: bool = False,
             other: tuple[str, Mapping[str, np.ndarray]] | None = None,
-            space_sigma: Mapping[str, float] | None = None) -> Problem:
+            dilution: Mapping[str, float] | None = None) -> Problem:
     """The run's diagnosis problem: residual channels, their noise models, candidate terms
     (with ``model_form``, also the generic terms of :mod:`~rackqc.pipeline.diagnose.model_form`;
     ``other``: (model name, its prediction) for the difference of the two as such a term;
-    ``space_sigma``: per channel the σ_s the CMM's uncertainty explains, for the constant gain's
-    correction of regression dilution, :func:`~rackqc.pipeline.diagnose.model_form.gain_dilution`)."""
+    ``dilution``: per channel λ of the constant gain's correction of regression dilution,
+    :func:`~rackqc.pipeline.diagnose.model_form.gain_dilution`; none: uncorrected)."""
     predicted = _channels(baseline_prediction)
     ctx = EffectContext(run_data.kinematics, product, rack, predicted)
     candidates = resolve_effects(effects, product, plugins)
     if model_form:
-        dilution = gain_dilution(prediction_space_values(product, rack), space_sigma) if space_sigma else None
         candidates += model_form_terms(predicted, other[1] if other else None, other[0] if other else "", dilution)
     return build_problem(raw_residuals(run_data, predicted), ctx, candidates)
 

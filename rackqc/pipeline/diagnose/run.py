@@ -186,7 +186,8 @@ def plan(conn: Connection, serials: Sequence[str] | None, summary: DiagnoseSumma
             batch, machine = reports.get(report, (None, None))
             uncertainty = cmm_uncertainty_of(uncertainty_table, machine)
             version = baselines[int(p.model_version_id)]
-            other = by_version.get(other_baseline(version))
+            other_version = other_baseline(version)
+            other = by_version.get(other_version)
             digest = input_hash(p.input_hash, fingerprint, uncertainty, None if other is None else other.input_hash)
             key = (run.gear_set_serial, int(p.model_version_id))
             backed.add(key)
@@ -195,7 +196,7 @@ def plan(conn: Connection, serials: Sequence[str] | None, summary: DiagnoseSumma
                 continue
             jobs.append(Job(int(run.id), run.series_path, run.station, run.operator, run.started_at.to_pydatetime(),
                             int(p.model_version_id), version, int(p.id), p.series_path, report, batch, digest,
-                            uncertainty, None if other is None else other_baseline(version),
+                            uncertainty, None if other is None else other_version,
                             None if other is None else other.series_path))
         if jobs:
             tasks.append(GearSetTask(run.gear_set_serial, run.rack_serial, run.product_id,
