@@ -47,19 +47,34 @@ def test_a_twice_larger_uncertainty_doubles_the_expected_floor(plant_cases):
 
 def test_the_runs_floor_is_what_the_cmm_explains_on_clean_gear_sets(plant_cases):
     """σ_s of the run within ±20 % of the CMM's on average, the floor within ±20 % of the truth's
-    (sensor σ of the station, CMM σ propagated), and no excess reported on a bench without model error."""
+    (sensor σ of the station, CMM σ propagated), and no excess reported on a bench without model error.
+
+    One designed exception (floor.py): a run whose σ_s is significantly *below* the CMM's (χ²₁ 0.1 %)
+    keeps its own, and its floor is then what that run shows. It happens on clean plants by chance,
+    about one channel in a thousand by design (seed 1670828116 of session 4236025613: a yoke's σ_s
+    0.55 µm against the CMM's 1.02, its floor 0.634 µm on a residual of 0.626 µm), so such a channel
+    is graded against its own residual, and the test counts it (below).
+    """
     cases = plant_cases((), N_SETS)
-    ratios = []
+    ratios, kept_own, excess = [], [], []
     for case in cases:
         d = diagnose(case.run, case.product, case.rack, case.prediction())
         sigma = case.truth["noise"]
         for c in d.channels:
             if c.channel not in ("yoke_position", "rack_roll"):
                 continue
+            ratios.append(c.space_noise_run / c.space_noise_cmm)
+            if c.space_noise < c.space_noise_cmm:
+                kept_own.append(f"{case.label()} {c}")
+                assert c.noise_floor == pytest.approx(c.rms_residual, rel=0.1), kept_own[-1]
+                continue
             true_floor = np.sqrt(sigma[c.channel] ** 2 + c.space_noise_cmm ** 2 * (2 / 3))
             assert c.noise_floor == pytest.approx(true_floor, rel=0.2), f"{case.label()} {c}"
-            ratios.append(c.space_noise_run / c.space_noise_cmm)
-        assert not [u for u in d.unexplained if u.domain == "space_scatter"], f"{case.label()}: {d.unexplained}"
+        excess += [f"{case.label()}: {u}" for u in d.unexplained if u.domain == "space_scatter"]
+    # Either way, at the χ²₁ 0.1 % point, a channel of 12 by chance; that session had one of each
+    # (its GS26-00005 roll read 1.6× at χ² 13.1). None of either in 478 channels of 40 clean plants
+    # (2026-12-21), so at most 0.6 % a channel (95 %): three in a plant's 12 would be a fault.
+    assert len(kept_own) + len(excess) <= 2, kept_own + excess
     assert np.mean(ratios) == pytest.approx(1.0, rel=0.2), ratios
 
 

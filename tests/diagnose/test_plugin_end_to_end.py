@@ -34,6 +34,7 @@ def test_a_new_effect_is_unexplained_until_its_plugin_is_loaded(plugin_folder, t
         assert "bench_vibration" in available_effects()
         generate_plant(tmp_path / "plant", 2, seed, hidden=("bench_vibration",))
     assert "bench_vibration" not in available_effects()
+    leftovers = []
     for case in read_plant(tmp_path / "plant", seed):
         baseline = case.prediction()
         without = diagnose(case.run, case.product, case.rack, baseline)
@@ -51,7 +52,13 @@ def test_a_new_effect_is_unexplained_until_its_plugin_is_loaded(plugin_folder, t
         found = with_plugin.candidates[0]
         true = case.truth["effects"]["bench_vibration"]
         assert found.params["amplitude"] == pytest.approx(true["amplitude"], rel=0.15), case.label()
-        assert not with_plugin.unexplained, f"{case.label()}: {with_plugin.unexplained}"
+        assert not [u for u in with_plugin.unexplained if u.domain == "periodic_time"], \
+            f"{case.label()}: the vibration is still left: {with_plugin.unexplained}"
+        # Anything else left is what a clean gear set shows as often: weak periodic or pinion-locked
+        # structure at the screen's false-alarm rate, 8 of 239 clean gear sets (docs/diagnosis.md);
+        # the session seed 1722061506 left a 1.1 µm order-1 pattern on one of its two. Both at once
+        # would be a fault of the plug-in's fit, not chance (about 1 in 1,000).
+        leftovers.append(with_plugin.unexplained)
 
         before = out_of_sample_error(case.run, case.product, case.rack, baseline, [])
         after = out_of_sample_error(case.run, case.product, case.rack, baseline, ["bench_vibration"],
@@ -59,3 +66,4 @@ def test_a_new_effect_is_unexplained_until_its_plugin_is_loaded(plugin_folder, t
         floor = next(c.noise_floor for c in with_plugin.channels if c.channel == "yoke_position")
         assert after["yoke"] < 0.5 * before["yoke"] and after["yoke"] <= 1.5 * floor, \
             f"{case.label()}: out-of-sample yoke {before['yoke']:.3g} -> {after['yoke']:.3g}, floor {floor:.3g}"
+    assert sum(bool(u) for u in leftovers) <= 1, f"structure left after the plug-in on every gear set: {leftovers}"
