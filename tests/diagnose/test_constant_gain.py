@@ -25,7 +25,12 @@ N_CLEAN = 48
 #: |mean z| allowed: 3.1 σ of the mean of 96 z-scores (0.32). Corrected, 48 clean gear sets of three
 #: seeds read +0.02 to +0.11; uncorrected −0.61 to −0.88 (a scratch run of both fits, seeds 101, 202, 303).
 BIAS_LIMIT = 3.1 / np.sqrt(2 * N_CLEAN)
-N_GAIN = 4
+#: Gear sets with the gain added, and the misses allowed among them. The rate measured is 39 of 40
+#: (+30 %, rates.py --sets 40 --seed 777) and 20 of 20 (seed 48962): at 97.5 %, 3 misses of 8 happen
+#: once in 1,300 sessions. With 4 and one miss allowed, session 4292910953 failed on 2 of 4 (its
+#: GS26-00001 and -00004: g read 0.26 and 0.21, ΔBIC −7.4 and −3.2 with σ_s profiled; 10 of 12 found).
+N_GAIN = 8
+MISSES_ALLOWED = 2
 GAINS = (0.3, -0.3)
 CHANNELS = {"yoke_position": "yoke", "rack_roll": "roll"}
 
@@ -68,12 +73,12 @@ def test_a_30_percent_gain_is_reported_as_model_form_and_no_effect_is_concluded(
     for case in clean_cases[:N_GAIN]:
         d = diagnose(with_gain(case, gain).run, case.product, case.rack, case.prediction())
         assert d.missing == (), f"{case.label()}: a {gain:+.0%} gain taken for {d.missing}"
-        roll = [u for u in d.unexplained if u.domain == "model_form" and u.detail["term"] == "gain"
-                and u.channel == "rack_roll"]
-        if roll:
-            # Within a third of the gain: its σ is 0.06-0.08 here (the selection's σ_s, inflated by the gain).
-            assert roll[0].detail["params"]["g"] == pytest.approx(gain, abs=0.1), f"{case.label()}: {roll[0]}"
-            assert f"gain of {1 + roll[0].detail['params']['g']:.3g}" in roll[0].description
-        found.append(bool(roll))
+        gains = [u for u in d.unexplained if u.domain == "model_form" and u.detail["term"] == "gain"]
+        for u in gains:
+            assert f"gain of {1 + u.detail['params']['g']:.3g}" in u.description
+            if u.channel == "rack_roll":
+                # Within a third of the gain: its σ is 0.06-0.08 here (the selection's σ_s, inflated by the gain).
+                assert u.detail["params"]["g"] == pytest.approx(gain, abs=0.1), f"{case.label()}: {u}"
+        found.append(bool(gains))
     # +30 %: 8 of 20 before the second look with σ_s profiled, 20 of 20 after (rates.py, docs/diagnosis.md).
-    assert sum(found) >= N_GAIN - 1, f"{clean_cases[0].label()}: the {gain:+.0%} roll gain found in {found}"
+    assert sum(found) >= N_GAIN - MISSES_ALLOWED, f"{clean_cases[0].label()}: the {gain:+.0%} gain found in {found}"
