@@ -236,27 +236,19 @@ def profiled_gains(problem, selection, threshold: float):
     itself per-space scatter, and the selection's noise model, whose σ_s is estimated from the residual
     before any term, takes it for CMM scatter: a +30 % roll gain raised σ_s threefold (0.0059° against
     0.0019° clean) and so the gain's standard error, and it missed the ΔBIC threshold (−9.7, −8.5)."""
-    from dataclasses import replace
-
     from rackqc.pipeline.diagnose.confirm import profiled_criterion
     from rackqc.pipeline.diagnose.fit import fit_model
-    from rackqc.pipeline.diagnose.selection import Selection, _as_selected, _candidate
+    from rackqc.pipeline.diagnose.selection import with_term
 
     for channel in CHANNELS:
         name = f"{PREFIX}gain:{channel_of(channel).short}"
         if name not in problem.terms or name in selection.selected:
             continue
-        names = [*selection.selected, name]
         starts = {n: selection.final.fits[n].params for n in selection.selected if not problem.terms[n].linear}
-        fit = fit_model(problem, names, starts=starts)
-        candidate = _candidate(problem, name, selection.final, fit, len(names))
+        fit = fit_model(problem, [*selection.selected, name], starts=starts)
         criterion = profiled_criterion(problem, name, fit)
-        if not (candidate.plausible and criterion <= threshold):
-            continue
-        joined = replace(_as_selected(problem, candidate, fit), criterion=criterion)
-        chosen = [_as_selected(problem, c, fit) for c in selection.candidates if c.selected]
-        rest = [c for c in selection.candidates if not c.selected and c.name != name]
-        selection = Selection(tuple(names), selection.base, fit, (*chosen, joined, *rest))
+        if criterion <= threshold:
+            selection = with_term(problem, selection, name, fit, criterion) or selection
     return selection
 
 

@@ -211,6 +211,23 @@ def _warm(problem: Problem, names: list[str], warm: dict) -> dict:
     return {n: warm[n] for n in names if n in warm and not problem.terms[n].linear}
 
 
+def with_term(problem: Problem, selection: Selection, name: str, fit: ModelFit,
+              criterion: float) -> Selection | None:
+    """``selection`` with the term ``name`` joined after the fact, or None when it is not plausible.
+
+    fit: the joint fit of ``selection.selected`` and ``name``; criterion: the ΔBIC the caller judged
+    it by (a second look under another test, e.g. model_form.profiled_gains). Every selected
+    candidate then carries its parameters from that joint fit, as forward_select's own do.
+    """
+    candidate = _candidate(problem, name, selection.final, fit, len(selection.selected) + 1)
+    if not candidate.plausible:
+        return None
+    joined = replace(_as_selected(problem, candidate, fit), criterion=criterion)
+    chosen = [_as_selected(problem, c, fit) for c in selection.candidates if c.selected]
+    rest = [c for c in selection.candidates if not c.selected and c.name != name]
+    return Selection((*selection.selected, name), selection.base, fit, (*chosen, joined, *rest))
+
+
 def _candidate(problem: Problem, name: str, before: ModelFit, after: ModelFit, step: int) -> Candidate:
     channels = problem.channels_of(name)
     k = problem.rank(name)
