@@ -9,7 +9,9 @@ Columns: gear sets; a catalogue effect concluded where none is hidden (or a wron
 scenario's own finding (model form on either channel; the outside effect under ``unexplained`` on
 its channel; the hidden built-in named exactly with every amplitude within 10 %); a model-form
 finding where the bench has no model error and no outside effect (clean, coloured noise, catalogue
-effects: a false alarm of its own kind); and the yoke and roll floors within ±20 % of the truth's
+effects: a false alarm of its own kind); any structure left under ``unexplained`` where nothing
+outside the catalogue is hidden (clean and catalogue rows: the structure screen's false alarms); and
+the yoke and roll floors within ±20 % of the truth's
 (station σ and the CMM's U/2 propagated). The gain rows ``gain ±30 % on the true rack`` move each run's
 yoke travel and roll by ±30 % of the prediction from the true rack (:func:`with_gain`) and count the
 constant gain's own finding.
@@ -79,6 +81,8 @@ def grade(name: str, plant: dict, case, d) -> dict:
     out = {"false": set(d.missing) - set(catalogue) != set() or (not catalogue and bool(d.missing))}
     if "gain" not in plant and "model_errors" not in plant and len(catalogue) == len(hidden):
         out["model_form_false"] = any(u.domain == "model_form" for u in d.unexplained)
+        if "coloured_noise" not in plant:    # nothing outside the catalogue: any structure left is false
+            out["structure_false"] = bool(d.unexplained)
     if "gain" in plant:     # the constant gain itself, on either channel
         out["found"] = any(u.domain == "model_form" and u.detail.get("term") == "gain" for u in d.unexplained)
     elif "model_errors" in plant:
@@ -113,9 +117,11 @@ def scenario_row(name: str, plant: dict, sets: int, seed0: int) -> str:
     n = len(grades)
     found = [g["found"] for g in grades if "found" in g]
     model_form = [g["model_form_false"] for g in grades if "model_form_false" in g]
+    structure = [g["structure_false"] for g in grades if "structure_false" in g]
     return (f"| {name} | {n} | {sum(g['false'] for g in grades)} | "
             f"{f'{sum(found)} of {len(found)}' if found else '–'} | "
-            f"{f'{sum(model_form)} of {len(model_form)}' if model_form else '–'} | {sum(g['floor'] for g in grades)} of {n} |")
+            f"{f'{sum(model_form)} of {len(model_form)}' if model_form else '–'} | "
+            f"{f'{sum(structure)} of {len(structure)}' if structure else '–'} | {sum(g['floor'] for g in grades)} of {n} |")
 
 
 #: Effect sizes of the power curve, in standard errors of the fit (σ of its amplitude).
@@ -184,8 +190,8 @@ def main(argv=None) -> None:
                 print("\n".join(rows.result()), flush=True)
         return
     print("| scenario | gear sets | catalogue effect wrongly concluded | its finding | model form where none "
-          "| floors within ±20 % |")
-    print("| --- | --- | --- | --- | --- | --- |")
+          "| structure left where none | floors within ±20 % |")
+    print("| --- | --- | --- | --- | --- | --- | --- |")
     chosen = [(name, plant) for name, plant in SCENARIOS if args.only in name]
     with ProcessPoolExecutor(max(1, args.workers)) as pool:
         rows = [pool.submit(scenario_row, name, plant, args.sets, args.seed) for name, plant in chosen]

@@ -45,9 +45,29 @@ def test_slow_sensor_drift_below_the_white_noise_is_not_taken_for_an_effect(tmp_
     seed = seed_for("coloured", "0.99")
     generate_plant(tmp_path, 6, seed, coloured_noise={"yoke_position": (0.99, 0.2)})
     cases = read_plant(tmp_path, seed)
-    claimed = [(c.gear_set, d.missing) for c in cases
-               for d in [diagnose(c.run, c.product, c.rack, c.prediction())] if d.missing]
+    diagnoses = [(c.gear_set, diagnose(c.run, c.product, c.rack, c.prediction())) for c in cases]
+    claimed = [(gs, d.missing) for gs, d in diagnoses if d.missing]
     assert len(claimed) <= 1, f"seed {seed}: {claimed}"
+    # Nor for the model's own form: a gain varying in time read off the slow noise on 10 of 20 clean
+    # gear sets while only catalogue effects were weighed under it (rates.py --seed 48962), 0 of 20 now.
+    model_form = [(gs, [u.description for u in d.unexplained if u.domain == "model_form"])
+                  for gs, d in diagnoses if any(u.domain == "model_form" for u in d.unexplained)]
+    assert len(model_form) <= 1, f"seed {seed}: {model_form}"
+
+
+def test_white_noise_is_seldom_read_as_coloured_and_the_rates_ar1_noise_always_is(kin, seed_for):
+    """Without the flat-variogram test (coloured.WHITE_MISFIT_SHARE) white noise alone read as coloured
+    in 68 % of runs, and a slow term's Δχ² was then divided by up to 60: a real effect went unconcluded.
+    Now about one run in ten (expected 6-10 %; 32 of 200 would be beyond the 0.1 % tail of 10 %), and
+    each AR(1) noise of rates.py on the sample plant's 0.35 µm white noise is seen in ≥ 90 % of 40."""
+    rng = np.random.default_rng(seed_for("white_or_coloured"))
+    s, n = kin.rack_position_mm, len(kin.rack_position_mm)
+    white = [estimate_coloured(rng.normal(0.0, 0.35, n), s, kin.direction, 0.35) for _ in range(200)]
+    assert sum(w is not None for w in white) <= 32, [w for w in white if w is not None]
+    for phi, sigma in ((0.9, 0.2), (0.99, 0.2), (0.999, 0.4)):
+        seen = [estimate_coloured(rng.normal(0.0, 0.35, n) + ar1_noise(phi, sigma, n, rng), s, kin.direction, 0.35)
+                for _ in range(40)]
+        assert sum(x is not None for x in seen) >= 36, f"AR(1) φ {phi}, σ {sigma}: seen in {sum(x is not None for x in seen)} of 40"
 
 
 @pytest.mark.parametrize("phi", [0.0, 0.3, 0.9, 0.999])

@@ -32,6 +32,11 @@ at or above the estimate, those whose least-squares misfit is within the 95 % ba
 (misfit ≤ best × (1 + F₀.₉₅(1, m − 3)/(m − 3)), m lags: the usual F-test of one more parameter,
 reading the misfit's scatter off the best fit itself), the slowest, with its own σ_c; a term's Δχ²
 is divided by the larger of the two inflations. The report names the estimate.
+
+A sampled variogram always rises a little somewhere, and the least-squares fit then finds a small
+"coloured" part in white noise alone (68 % of simulated white runs); near the slowest φ even a
+share of 3 % weighs a slow term down sixty-fold. So coloured noise is seen only where the AR(1) fit
+at least halves the misfit of a flat variogram (white noise alone): :data:`WHITE_MISFIT_SHARE`.
 """
 
 from __future__ import annotations
@@ -48,6 +53,14 @@ SLOWEST = 2.0
 _GRID = 60
 #: Coloured noise smaller than this share of the white noise's variance is not worth the name.
 MIN_SHARE = 0.01
+#: The AR(1) fit must bring the variogram's misfit to at most this share of a flat one's (white noise
+#: alone, γ = its mean), or no coloured noise is seen. Without it, white noise alone read as coloured
+#: in 68 % of 300 simulated rack-drive runs, 11 % with σ_c² beyond a tenth of σ_w², and a slow term's
+#: Δχ² was divided by up to 60 for it; with it, 10 % of white runs (the 90th percentile of the fit's
+#: improvement on white noise is 0.97, so halving the misfit is that point), and the AR(1) yoke
+#: noise of the rates (φ 0.9 and 0.99 at σ 0.2 µm, φ 0.999 at 0.4 µm, on σ_w 0.35 µm) is seen in
+#: 99-100 % of 150 simulated runs each (docs/diagnosis.md, "Coloured noise told from white").
+WHITE_MISFIT_SHARE = 0.5
 
 
 #: F₀.₉₅(1, k) for k = 1 … 10: the band of misfits one more parameter allows (scipy.stats is not
@@ -87,6 +100,8 @@ def estimate_coloured(residual: np.ndarray, rack_position_mm: np.ndarray, direct
     misfit, phi, sigma2 = min(fits)
     if not (np.isfinite(sigma2) and sigma2 > MIN_SHARE * sigma_white ** 2):
         return None
+    if misfit > WHITE_MISFIT_SHARE * float(((gamma - gamma.mean()) ** 2).sum()):
+        return None     # a flat variogram (white noise alone) fits about as well
     dof = max(len(lags) - 3, 1)
     band = misfit * (1.0 + _F95[min(dof, len(_F95)) - 1] / dof)
     slow_phi, slow_sigma2 = max((p, v) for m, p, v in fits if p >= phi and m <= band)

@@ -208,9 +208,9 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     folds = position_folds(run_data.kinematics.rack_position_mm, BLOCK_PITCHES * product.transverse_pitch_mm)
     selection = drop_unpredictive(problem, selection, folds, lambda name: not is_model_form(name))
     coloured = coloured_noise(problem, model_residuals(problem, selection.final), run_data.kinematics)
-    # Catalogue effects only: a model-form finding is reported, not concluded, and the stroke difference
-    # also reads a slow direction-dependent model error (a roll gain) as slow noise, which dropped it.
-    selection = drop_noise_explained(problem, selection, coloured, threshold, lambda name: not is_model_form(name))
+    # Every term but the constant gain (see UNWEIGHED_FORMS): coloured noise mimics model forms too.
+    selection = drop_noise_explained(problem, selection, coloured, threshold,
+                                     lambda name: _kind(name) not in UNWEIGHED_FORMS)
     remaining = model_residuals(problem, selection.final)
     floors = refine_floor(problem, selection.final, remaining, run_data.kinematics, product, threshold,
                           expected, _channels(baseline_prediction), rack.position_mm)
@@ -343,6 +343,16 @@ def model_form_findings(problem: Problem, selection: Selection,
 def pinion_locked(problem: Problem, name: str) -> bool:
     """Whether the term is a pinion-locked effect (it must repeat every revolution)."""
     return isinstance(problem.terms[name].effect, PinionLockedEffect)
+
+
+#: The model-form kinds not weighed under the coloured noise as every other term is. AR(1) yoke noise
+#: was read as a gain varying in time or along the stroke on 1-12 of 20 clean gear sets, and fast
+#: noise (φ 0.9, 10 samples) as a within-space engagement shape or a position shift on 3 of 19, while
+#: only the catalogue effects were weighed (docs/diagnosis.md, "Coloured noise and the model form").
+#: The constant gain is not: its signal is the per-space values, which a chance coloured reading of
+#: white noise (one run in ten, coloured.WHITE_MISFIT_SHARE) weighs as slow, and a +30 % gain was then
+#: missed on one gear set more of 8.
+UNWEIGHED_FORMS = ("gain",)
 
 
 def _kind(name: str) -> str:
