@@ -2,6 +2,7 @@
 
     python tests/diagnose/rates.py [--sets 12] [--seed 1] [--workers 2]
     python tests/diagnose/rates.py --power [--sets 20] [--seed 1]     # detection rate vs size in σ
+                                                   # (two built-ins and the constant gain)
 
 Every scenario is a fresh plant (seed from --seed and the scenario), its rack-drive runs read back
 with the real readers and diagnosed against the analytical model on the CMM report each run uses.
@@ -173,6 +174,37 @@ def power_rows(effect: str, sets: int, seed0: int) -> list[str]:
             + " | ".join(f"{found[k]} of {n}" for k in POWER_SIGMAS) + " |"]
 
 
+def gain_power_rows(sets: int, seed0: int) -> list[str]:
+    """Detection rate of a constant gain on the prediction (:func:`with_gain`, both channels) at
+    POWER_SIGMAS × σ of the roll's gain, that σ read off the gain term fitted alone on each clean gear
+    set (dilution corrected, as the diagnosis fits it); "found": a constant-gain model-form finding
+    on either channel and no catalogue effect concluded."""
+    from rackqc.pipeline.diagnose.cmm import expected_space_sigma, prediction_space_values
+    from rackqc.pipeline.diagnose.diagnosis import prepare
+    from rackqc.pipeline.diagnose.fit import fit_model
+    from rackqc.pipeline.diagnose.model_form import gain_dilution
+
+    seed = zlib.crc32(f"{seed0}:power:gain".encode())
+    found = {k: 0 for k in POWER_SIGMAS}
+    sigmas = []
+    with tempfile.TemporaryDirectory() as tmp:
+        generate_plant(tmp, sets, seed)
+        for c in _proof().read_cases(Path(tmp), seed):
+            dilution = gain_dilution(prediction_space_values(c.product, c.rack), expected_space_sigma(c.product, c.rack))
+            problem = prepare(c.run, c.product, c.rack, c.prediction(), [], model_form=True, dilution=dilution)
+            sigma = fit_model(problem, ["model_form:gain:roll"]).fits["model_form:gain:roll"].stderr["g"]
+            if not np.isfinite(sigma):
+                continue
+            sigmas.append(sigma)
+            for k in POWER_SIGMAS:
+                d = diagnose(with_gain(c, k * sigma).run, c.product, c.rack, c.prediction())
+                found[k] += d.missing == () and any(u.domain == "model_form" and u.detail.get("term") == "gain"
+                                                    for u in d.unexplained)
+    n = len(sigmas)
+    return [f"| constant gain, both channels (g, σ of the roll's median {np.median(sigmas):.2g}) | {n} | "
+            + " | ".join(f"{found[k]} of {n}" for k in POWER_SIGMAS) + " |"]
+
+
 def main(argv=None) -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--sets", type=int, default=12)
@@ -186,7 +218,9 @@ def main(argv=None) -> None:
         print("| effect | gear sets | " + " | ".join(f"{k} σ" for k in POWER_SIGMAS) + " |")
         print("| --- | --- |" + " --- |" * len(POWER_SIGMAS))
         with ProcessPoolExecutor(max(1, args.workers)) as pool:
-            for rows in [pool.submit(power_rows, e, args.sets, args.seed) for e in POWER_EFFECTS]:
+            jobs = [pool.submit(power_rows, e, args.sets, args.seed) for e in POWER_EFFECTS]
+            jobs.append(pool.submit(gain_power_rows, args.sets, args.seed))
+            for rows in jobs:
                 print("\n".join(rows.result()), flush=True)
         return
     print("| scenario | gear sets | catalogue effect wrongly concluded | its finding | model form where none "
