@@ -7,7 +7,7 @@ import pytest
 
 from rackqc.domain.kinematics import Kinematics
 from rackqc.pipeline.diagnose import diagnose
-from rackqc.pipeline.diagnose.coloured import ColouredNoise, estimate_coloured, inflation
+from rackqc.pipeline.diagnose.coloured import CLEAR, ColouredNoise, estimate_coloured, inflation
 from rackqc.sample_data.design import DEFAULT_PRODUCT
 from rackqc.sample_data.hidden import ar1_noise
 from rackqc.sample_data.plant import generate_plant
@@ -64,10 +64,14 @@ def test_white_noise_is_seldom_read_as_coloured_and_the_rates_ar1_noise_always_i
     s, n = kin.rack_position_mm, len(kin.rack_position_mm)
     white = [estimate_coloured(rng.normal(0.0, 0.35, n), s, kin.direction, 0.35) for _ in range(200)]
     assert sum(w is not None for w in white) <= 32, [w for w in white if w is not None]
+    # Clearly coloured (what the model-form findings are weighed under): about one white run in 100.
+    assert sum(w is not None and w.clarity >= CLEAR for w in white) <= 7, [w for w in white if w is not None]
     for phi, sigma in ((0.9, 0.2), (0.99, 0.2), (0.999, 0.4)):
         seen = [estimate_coloured(rng.normal(0.0, 0.35, n) + ar1_noise(phi, sigma, n, rng), s, kin.direction, 0.35)
                 for _ in range(40)]
         assert sum(x is not None for x in seen) >= 36, f"AR(1) φ {phi}, σ {sigma}: seen in {sum(x is not None for x in seen)} of 40"
+        if phi >= 0.99:     # 89 % and 98 % of 100 simulated runs clear (φ 0.9 at σ 0.2: 62 %)
+            assert sum(x is not None and x.clarity >= CLEAR for x in seen) >= 28, f"AR(1) φ {phi}: {seen}"
 
 
 @pytest.mark.parametrize("phi", [0.0, 0.3, 0.9, 0.999])

@@ -61,6 +61,12 @@ MIN_SHARE = 0.01
 #: noise of the rates (φ 0.9 and 0.99 at σ 0.2 µm, φ 0.999 at 0.4 µm, on σ_w 0.35 µm) is seen in
 #: 99-100 % of 150 simulated runs each (docs/diagnosis.md, "Coloured noise told from white").
 WHITE_MISFIT_SHARE = 0.5
+#: Coloured noise is *clear* where the fit's improvement on a flat variogram, (misfit_flat − misfit) /
+#: misfit, is at least this: the 99th percentile on white noise (3.31 in 400 simulated runs). The
+#: model-form findings are weighed only under clear noise: a chance reading of white noise (one run
+#: in ten passes WHITE_MISFIT_SHARE) dropped a true roll gain along the stroke in 2 of 15 sessions of
+#: tests/diagnose/test_model_form.py, and a dropped finding leaves a confusing list of structures.
+CLEAR = 3.3
 
 
 #: F₀.₉₅(1, k) for k = 1 … 10: the band of misfits one more parameter allows (scipy.stats is not
@@ -76,6 +82,8 @@ class ColouredNoise:
     phi: float
     sigma: float
     slowest: tuple[float, float] | None = None
+    #: (misfit of a flat variogram − the AR(1) fit's) / the AR(1) fit's: how clearly it is not white.
+    clarity: float = float("inf")
 
 
 def estimate_coloured(residual: np.ndarray, rack_position_mm: np.ndarray, direction: np.ndarray,
@@ -100,13 +108,15 @@ def estimate_coloured(residual: np.ndarray, rack_position_mm: np.ndarray, direct
     misfit, phi, sigma2 = min(fits)
     if not (np.isfinite(sigma2) and sigma2 > MIN_SHARE * sigma_white ** 2):
         return None
-    if misfit > WHITE_MISFIT_SHARE * float(((gamma - gamma.mean()) ** 2).sum()):
+    flat = float(((gamma - gamma.mean()) ** 2).sum())
+    if misfit > WHITE_MISFIT_SHARE * flat:
         return None     # a flat variogram (white noise alone) fits about as well
     dof = max(len(lags) - 3, 1)
     band = misfit * (1.0 + _F95[min(dof, len(_F95)) - 1] / dof)
     slow_phi, slow_sigma2 = max((p, v) for m, p, v in fits if p >= phi and m <= band)
     slowest = None if slow_phi == phi else (float(slow_phi), float(np.sqrt(slow_sigma2 / 2.0)))
-    return ColouredNoise(float(phi), float(np.sqrt(sigma2 / 2.0)), slowest)
+    return ColouredNoise(float(phi), float(np.sqrt(sigma2 / 2.0)), slowest,
+                         (flat - misfit) / misfit if misfit > 0 else float("inf"))
 
 
 def _fit_variogram(lags: np.ndarray, gamma: np.ndarray, phi_max: float) -> list[tuple[float, float, float]]:

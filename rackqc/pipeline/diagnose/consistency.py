@@ -21,7 +21,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 from scipy.special import chdtri
 
-from rackqc.pipeline.diagnose.coloured import ColouredNoise, inflation
+from rackqc.pipeline.diagnose.coloured import CLEAR, ColouredNoise, inflation
 from rackqc.pipeline.diagnose.fit import fit_model
 from rackqc.pipeline.diagnose.linalg import pseudo_inverse, scaled_rank
 from rackqc.pipeline.diagnose.parts import problem_parts
@@ -106,9 +106,12 @@ def drop_unpredictive(problem: Problem, selection: Selection, folds: np.ndarray,
 
 
 def drop_noise_explained(problem: Problem, selection: Selection, coloured: Mapping[str, ColouredNoise],
-                         threshold: float, checked: Callable[[str], bool]) -> Selection:
+                         threshold: float, checked: Callable[[str], bool],
+                         clear_only: Callable[[str], bool] = lambda name: False) -> Selection:
     """The selection without the terms whose ΔBIC misses ``threshold`` once their Δχ² is weighed under
-    the channels' coloured noise (:mod:`rackqc.pipeline.diagnose.coloured`), weakest first."""
+    the channels' coloured noise (:mod:`rackqc.pipeline.diagnose.coloured`), weakest first. Terms of
+    ``clear_only`` are weighed only under noise that is clearly not white (:data:`~rackqc.pipeline.
+    diagnose.coloured.CLEAR`)."""
     kept = list(selection.selected)
     notes: dict[str, str] = {}
     tangent = {n: problem.terms[n].linearized(selection.final.values[n]) for n in kept}   # as drop_unpredictive
@@ -121,9 +124,10 @@ def drop_noise_explained(problem: Problem, selection: Selection, coloured: Mappi
                 continue
             without = fit_model(problem, [tangent[m] for m in kept if m != n])
             contribution = tangent[n].contribution(final.values[n])
+            noise = {c: coloured[c] for c in channels if not clear_only(n) or coloured[c].clarity >= CLEAR}
             gain = sum((without.chi2_by_channel[c] - final.chi2_by_channel[c])
-                       / (inflation(contribution[c][problem.channels[c].rows], coloured[c],
-                                    problem.channels[c].noise.sigma_white) if c in coloured else 1.0)
+                       / (inflation(contribution[c][problem.channels[c].rows], noise[c],
+                                    problem.channels[c].noise.sigma_white) if c in noise else 1.0)
                        for c in problem.channels_of(n))
             criteria[n] = -gain + problem.rank(n) * math.log(max(problem.samples(problem.channels_of(n)), 2))
         if not criteria:

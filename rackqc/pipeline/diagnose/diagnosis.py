@@ -208,9 +208,10 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     folds = position_folds(run_data.kinematics.rack_position_mm, BLOCK_PITCHES * product.transverse_pitch_mm)
     selection = drop_unpredictive(problem, selection, folds, lambda name: not is_model_form(name))
     coloured = coloured_noise(problem, model_residuals(problem, selection.final), run_data.kinematics)
-    # Every term but the constant gain (see UNWEIGHED_FORMS): coloured noise mimics model forms too.
+    # Every term but the constant gain (see UNWEIGHED_FORMS): coloured noise mimics model forms too;
+    # these only under noise that is clearly coloured (coloured.CLEAR).
     selection = drop_noise_explained(problem, selection, coloured, threshold,
-                                     lambda name: _kind(name) not in UNWEIGHED_FORMS)
+                                     lambda name: _kind(name) not in UNWEIGHED_FORMS, is_model_form)
     remaining = model_residuals(problem, selection.final)
     floors = refine_floor(problem, selection.final, remaining, run_data.kinematics, product, threshold,
                           expected, _channels(baseline_prediction), rack.position_mm)
