@@ -22,13 +22,13 @@ product, rack or gear set) makes the transaction retry and see it.
 from __future__ import annotations
 
 import os
-from collections import Counter
+from collections import Counter, deque
 from dataclasses import dataclass, field, replace
 from datetime import datetime
 from functools import partial
 from itertools import islice
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Iterator
 
 from sqlalchemy import Connection, bindparam, insert, select, text, update
 from sqlalchemy.exc import IntegrityError
@@ -71,8 +71,13 @@ _POOL_FROM = 16
 #: (8 ms a file on the development VM); small enough that a crash redoes little.
 BATCH = 16
 #: Files handed to the workers at a time (rackqc.pipeline.parallel.windowed_map): enough to keep them
-#: busy across a window's end, few enough that their results never pile up in this process.
-WINDOW = 64 * BATCH
+#: busy across a window's end, few enough that their results never pile up in this process, and
+#: that the first window's hashing (:func:`_unread`), which the workers wait for, is short.
+WINDOW = 16 * BATCH
+#: Files a worker takes at a time: fewer messages for the pool's threads in this process to handle.
+CHUNKSIZE = 8
+#: Files hashed, then looked up in the ingest log, at a time (within every database's IN-list limit).
+_HASH_CHUNK = 64
 
 #: Transactions of one file tried this often when another ingester inserted the same key first.
 _ATTEMPTS = 3
@@ -133,32 +138,53 @@ def _ingest_locked(inbox, sessions, series, dest, on_file, keymap, on_scan, work
     items, settling = settled(items, settle_s)
     if on_scan:
         on_scan(len(items))
-    hashed = []
-    for item in items:
-        sha = fingerprint(item.path)
-        if changed_since_seen(item):        # written to while it was hashed: still arriving, the next run takes it
-            settling.append(item)
-        else:
-            hashed.append((item, sha))
     summary = IngestSummary(settling=[str(item.path) for item in settling])
-    done = _already_ingested(sessions, [sha for _, sha in hashed])
-    todo = []
-    for item, sha in hashed:
-        if sha in done:
-            move(item, inbox, dest.archive)            # finishes a run killed after its commit
-            _report(summary, item, SKIPPED, None, on_file)
-        else:
-            todo.append((item, sha))
+    drawn: deque = deque()             # the jobs handed to the workers, in order: their results come in that order
+
+    def jobs():
+        for job in _unread(items, inbox, sessions, dest, summary, on_file):
+            drawn.append(job)
+            yield job
+
     prepare = partial(_prepare, series_root=series.root, keymap=keymap)
     cache = store.NightCache()
-    with _executor(workers, len(todo)) as pool:
-        results = zip(todo, windowed_map(pool, prepare, todo, WINDOW, chunksize=2))
+    # A pool for as few files as would be read: one that is given no job starts no process.
+    with _executor(workers, len(items)) as pool:
+        results = ((drawn.popleft(), prepared) for prepared in
+                   windowed_map(pool, prepare, jobs(), WINDOW, chunksize=CHUNKSIZE))
         while batch := list(islice(results, BATCH)):
             for item, outcome, error, warnings in _ingest_batch(batch, inbox, sessions, series, dest, cache):
                 summary.warnings += warnings
                 _report(summary, item, outcome, error, on_file)
     summary.waiting = [str(p) for p in settle_waiting(waiting, inbox, dest)]
     return summary
+
+
+def _unread(items: list[InboxItem], inbox: Path, sessions, dest: Destinations, summary: IngestSummary,
+            on_file) -> Iterator[tuple[InboxItem, str]]:
+    """(item, sha256) of each item whose content is not in the store yet, hashed as the workers ask for it.
+
+    Hashed a chunk at a time, and looked up in the ingest log with one query a chunk, as
+    :func:`rackqc.pipeline.parallel.windowed_map` draws the next window while the workers read the
+    current one: hashing the whole inbox first kept the workers idle (0.17 ms a file, a seventh of
+    the bare read's time, in this process alone). A file written to while it was hashed is left
+    for the next run; one whose content is in already (a run killed after its commit) is only moved.
+    """
+    for start in range(0, len(items), _HASH_CHUNK):
+        hashed = []
+        for item in items[start:start + _HASH_CHUNK]:
+            sha = fingerprint(item.path)
+            if changed_since_seen(item):        # written to while it was hashed: still arriving
+                summary.settling.append(str(item.path))
+            else:
+                hashed.append((item, sha))
+        done = _already_ingested(sessions, [sha for _, sha in hashed])
+        for item, sha in hashed:
+            if sha in done:
+                move(item, inbox, dest.archive)            # finishes a run killed after its commit
+                _report(summary, item, SKIPPED, None, on_file)
+            else:
+                yield item, sha
 
 
 def _database_files(sessions) -> list[Path]:
