@@ -1,17 +1,21 @@
 """Ingest speed: bench logs against reading the same files with pyarrow / npTDMS alone.
 
-    python benchmarks/bench_ingest.py [--sets 100] [--workers N] [--profile] [--steps] [--codecs]
+    python benchmarks/bench_ingest.py [--sets 100] [--workers N] [--pairs 3] [--profile] [--steps] [--codecs]
 
-Generates a plant, ingests its product and CMM files, then times the
-ingestion of its bench logs (read, check, Parquet, SQL, archive) against the
-bare library reads of the same files, measured side by side in this run. The
-limit (issue 15) is a ratio of 1.5. Also prints DFQ racks per second, and
-the CPU time beside the wall time, of this process (the single database writer)
-and of the reader processes (sampled, less what the forkserver had spent before the
-timed run): on a shared machine the wall time says
+Generates a plant, then times the ingestion of its bench logs (read, check,
+Parquet, SQL, archive) against the bare library reads of the same files, in
+``--pairs`` pairs run in alternation: the bare read, then the ingest into a fresh
+inbox, data folder and store (its product and CMM files ingested first, not timed).
+Each pair's ratio is the ingest's wall time over the bare read's just before it, and
+the verdict is the median pair's: on a machine whose speed drifts by 25-45 % within
+an hour, a bare read and an ingest minutes apart compare the two moments, not the
+code. The limit (issue 15) is a ratio of 1.5. Also prints DFQ racks per second, and
+each pass's CPU time beside the wall time, of this process (the single database writer)
+and of the reader processes (sampled, less what the processes alive at the pass's start,
+the forkserver, had spent before it): on a shared machine the wall time says
 as much about the neighbours as about the code, the CPU times do not. With
 ``--workers 1`` this process does all of the work. ``--profile`` runs the timed
-ingestion under cProfile on the CPU clock and prints where the time went (with
+ingestions under cProfile on the CPU clock and prints where the time went (with
 ``--workers 1``, so that the readers run in this process). ``--steps`` then times each
 step of a reader process on the same files in this process, without a profiler (cProfile
 inflates the many small Python calls of the checks two- to threefold and does not see
@@ -25,20 +29,21 @@ import cProfile
 import os
 import pstats
 import shutil
+import statistics
 import tempfile
 import threading
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import psutil
 import pyarrow.csv as pacsv
+from bench_nightly import sample_tree
 from nptdms import TdmsFile
 
 from rackqc.pipeline.ingest.dfq import read_dfq
 from rackqc.pipeline.stages import run_ingest
 from rackqc.sample_data.plant import generate_plant
-
-from bench_nightly import sample_tree
 
 LIMIT = 1.5
 
@@ -149,11 +154,76 @@ def codec_costs(files: list[Path], scratch: Path) -> list[tuple[str, float, floa
     return [(label, write_ms[label], read_ms[label], size_kb[label]) for label, *_ in CODECS]
 
 
+#: Pairs of passes (bare read, then ingest) in alternation; the verdict is the median pair's ratio.
+PAIRS = 3
+
+
+@dataclass
+class IngestPass:
+    """One timed ingestion of the bench logs into a fresh store: seconds of wall and CPU."""
+
+    wall_s: float
+    writer_cpu_s: float       # this process: the database writer (with --workers 1, all of the work)
+    readers_cpu_s: float      # the reader processes, sampled, less what each had spent before the pass
+    not_counted_s: float      # what the processes alive at the start had spent before it (the forkserver's imports)
+    load: float               # 1-minute load average at the start
+
+
+def pair_ratios(bare_s: list[float], ingest_s: list[float]) -> tuple[list[float], float]:
+    """Each pair's ingest / bare wall ratio, and their median: each ingest pass against the bare
+    read just before it, so that a machine whose speed drifts within the run moves both alike."""
+    ratios = [ingest / bare for bare, ingest in zip(bare_s, ingest_s, strict=True)]
+    return ratios, statistics.median(ratios)
+
+
+def ingest_pass(template: Path, staged: Path, folder: Path, workers: int | None,
+                profile: cProfile.Profile | None) -> IngestPass:
+    """Ingest the products and CMM reports of ``template`` (not timed), then the bench logs of
+    ``staged`` (timed), into a fresh inbox, data folder and SQLite store under ``folder``."""
+    inbox, data = folder / "inbox", folder / "data"
+    db = f"sqlite:///{data / 'rackqc.sqlite'}"
+    shutil.copytree(template, inbox)
+    run_ingest(inbox, data, db, settle_s=0)          # products and CMM: not timed
+    shutil.copytree(staged, inbox / "bench")
+    load = os.getloadavg()[0]
+    me = psutil.Process()
+    workers_cpu: dict[int, float] = {}
+    done = threading.Event()
+
+    def watch() -> None:          # the reader processes' CPU, sampled: they end before we could ask
+        while not done.wait(0.05):
+            for child in me.children():
+                sample_tree(child, workers_cpu)
+
+    # The forkserver, started by the untimed ingest above or an earlier pass, is alive already and has
+    # spent its imports' CPU (1-2 s): only what each process spends from here on is the timed run's.
+    before: dict[int, float] = {}
+    for child in me.children():
+        sample_tree(child, before)
+    watcher = threading.Thread(target=watch, daemon=True)
+    watcher.start()
+    start, cpu = time.perf_counter(), time.process_time()
+    if profile:
+        profile.enable()
+    summary = run_ingest(inbox, data, db, workers=workers, settle_s=0)
+    if profile:
+        profile.disable()
+    wall, writer_cpu = time.perf_counter() - start, time.process_time() - cpu
+    done.set()
+    watcher.join()
+    n = sum(1 for p in staged.rglob("*") if p.is_file())
+    assert summary.counts["ingested"] == n, summary.counts
+    readers_cpu = sum(seconds - before.get(pid, 0.0) for pid, seconds in workers_cpu.items())
+    return IngestPass(wall, writer_cpu, readers_cpu, sum(before.values()), load)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser()
     parser.add_argument("--sets", type=int, default=100)
     parser.add_argument("--workers", type=int, default=None, help="ingest worker processes (default: one per core)")
-    parser.add_argument("--profile", action="store_true", help="cProfile the timed ingestion (CPU clock)")
+    parser.add_argument("--pairs", type=int, default=PAIRS,
+                        help="pairs of passes, bare read then ingest, in alternation (the median pair decides)")
+    parser.add_argument("--profile", action="store_true", help="cProfile the timed ingestions (CPU clock)")
     parser.add_argument("--codecs", action="store_true",
                         help="also compare Parquet codecs on the same runs: write and read CPU, size")
     parser.add_argument("--steps", action="store_true",
@@ -163,61 +233,36 @@ def main() -> None:
     work = Path(tempfile.mkdtemp(prefix="rackqc-bench-ingest-"))
     try:
         generate_plant(work / "plant", n_sets=args.sets, seed=7)
-        inbox = work / "plant" / "inbox"
-        bench = inbox / "bench"
+        template = work / "plant" / "inbox"             # products and CMM reports, copied into each pass's inbox
         staged = work / "bench"
-        shutil.move(str(bench), str(staged))
+        shutil.move(str(template / "bench"), str(staged))
         files = sorted(p for p in staged.rglob("*") if p.is_file())
-        data, db = work / "data", f"sqlite:///{work / 'data' / 'rackqc.sqlite'}"
+        n = len(files)
 
-        dfq = sorted(inbox.rglob("*.dfq"))
+        dfq = sorted(template.rglob("*.dfq"))
         start = time.perf_counter()
         racks = sum(read_dfq(p).values["rack_serial"].nunique() for p in dfq)
         dfq_rate = racks / (time.perf_counter() - start)
-        run_ingest(inbox, data, db, settle_s=0)          # products and CMM: not timed
 
-        bare, bare_cpu = min(bare_read_seconds(files) for _ in range(3))
-        shutil.copytree(staged, bench)
-        load = os.getloadavg()[0]
-        me = psutil.Process()
-        workers_cpu: dict[int, float] = {}
-        done = threading.Event()
-
-        def watch() -> None:          # the reader processes' CPU, sampled: they end before we could ask
-            while not done.wait(0.05):
-                for child in me.children():
-                    sample_tree(child, workers_cpu)
-
-        # The forkserver, started by the untimed ingest above, is alive already and has spent its
-        # imports' CPU (1-2 s): only what each process spends from here on is the timed run's.
-        before: dict[int, float] = {}
-        for child in me.children():
-            sample_tree(child, before)
-        watcher = threading.Thread(target=watch, daemon=True)
-        watcher.start()
-        start, cpu = time.perf_counter(), time.process_time()
-        if profile:
-            profile.enable()
-        summary = run_ingest(inbox, data, db, workers=args.workers, settle_s=0)
-        if profile:
-            profile.disable()
-        ingest, ingest_cpu = time.perf_counter() - start, time.process_time() - cpu
-        done.set()
-        watcher.join()
-        readers_cpu = sum(seconds - before.get(pid, 0.0) for pid, seconds in workers_cpu.items())
-        assert summary.counts["ingested"] == len(files), summary.counts
-
-        ratio = ingest / bare
-        n = len(files)
-        print(f"bench logs: {n} files, {sum(p.stat().st_size for p in files) / 1e6:.1f} MB; load average {load:.1f}")
-        print(f"bare pyarrow/npTDMS read: {bare * 1e3 / n:.2f} ms per file (CPU {bare_cpu * 1e3 / n:.2f} ms)")
-        print(f"rackqc ingest:            {ingest * 1e3 / n:.2f} ms per file (CPU of this process, the writer, "
-              f"{ingest_cpu * 1e3 / n:.2f} ms, ratio {ingest_cpu / bare_cpu:.2f}; of the reader processes "
-              f"{readers_cpu * 1e3 / n:.2f} ms, sampled; both {(ingest_cpu + readers_cpu) / bare_cpu:.2f}× the bare CPU)")
-        print(f"ratio {ratio:.2f} (limit {LIMIT}) -> {'within' if ratio <= LIMIT else 'OVER'} the limit")
+        print(f"bench logs: {n} files, {sum(p.stat().st_size for p in files) / 1e6:.1f} MB; {args.pairs} pairs "
+              f"of passes in alternation: the bare read, then the ingest into a fresh store")
+        bare, passes = [], []
+        for k in range(args.pairs):
+            bare_s, bare_cpu = bare_read_seconds(files)
+            run = ingest_pass(template, staged, work / f"pass{k}", args.workers, profile)
+            shutil.rmtree(work / f"pass{k}")                   # its archive and series: the disk, not the time
+            bare.append(bare_s)
+            passes.append(run)
+            print(f"pair {k + 1} (load {run.load:.1f}): bare read {bare_s * 1e3 / n:.2f} ms a file "
+                  f"(CPU {bare_cpu * 1e3 / n:.2f} ms), ingest {run.wall_s * 1e3 / n:.2f} ms: "
+                  f"ratio {run.wall_s / bare_s:.2f}; CPU a file: writer (this process) "
+                  f"{run.writer_cpu_s * 1e3 / n:.2f} ms, readers {run.readers_cpu_s * 1e3 / n:.2f} ms (sampled), "
+                  f"both {(run.writer_cpu_s + run.readers_cpu_s) / bare_cpu:.2f}x the bare read's CPU; "
+                  f"not counted: {run.not_counted_s:.2f} s the processes alive at the start had spent")
+        ratios, ratio = pair_ratios(bare, [run.wall_s for run in passes])
+        print(f"ratio, median of {len(ratios)} pairs: {ratio:.2f} (pairs {', '.join(f'{r:.2f}' for r in ratios)}; "
+              f"limit {LIMIT}) -> {'within' if ratio <= LIMIT else 'OVER'} the limit")
         print(f"DFQ reader: {dfq_rate:.0f} racks per second ({racks} racks in {len(dfq)} files)")
-        print(f"(not counted: {sum(before.values()):.2f} s CPU the processes already alive had spent before the "
-              f"timed run, the forkserver's imports)")
         if profile:
             pstats.Stats(profile).sort_stats("cumulative").print_stats(r"(pipeline|db)/.*\.py", 25)
         if args.steps:

@@ -23,12 +23,12 @@ from __future__ import annotations
 
 import os
 from collections import Counter, deque
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field, replace
 from datetime import datetime
 from functools import partial
 from itertools import islice
 from pathlib import Path
-from typing import Callable, Iterator
 
 from sqlalchemy import Connection, bindparam, insert, select, text, update
 from sqlalchemy.exc import IntegrityError
@@ -57,7 +57,7 @@ from rackqc.pipeline.ingest.readers import registry
 from rackqc.pipeline.ingest.safety import inbox_lock, refuse_store_inside
 from rackqc.pipeline.parallel import process_pool, windowed_map
 
-__all__ = ["BATCH", "Destinations", "EXIT_QUARANTINED", "IngestSummary", "ingest_inbox"]
+__all__ = ["BATCH", "EXIT_QUARANTINED", "Destinations", "IngestSummary", "ingest_inbox"]
 
 #: Exit status of ``rackqc ingest`` when some files were quarantined (0: all went in).
 EXIT_QUARANTINED = 3
