@@ -253,3 +253,33 @@ def test_the_same_bench_file_twice_in_one_batch_goes_in_once(inbox, data_dir, db
     counts = counts_of(db_url)
     assert counts["bench_runs"] == 8 and counts["ingest_log"] == 12
     assert files_below(inbox) == set()
+
+
+def test_the_inbox_is_hashed_a_chunk_at_a_time_as_the_readers_ask_for_files(tmp_path, db_url):
+    """The writer hashes the inbox as the workers ask for files (run._unread), not all of it before
+    the first is read: a file still being written to after the first files went to the readers is
+    seen changed when its turn comes and left for the next run, not hashed with its old bytes."""
+    from rackqc.pipeline.ingest import run
+    from rackqc.pipeline.ingest.inbox import scan, settled, sha256_of
+    from rackqc.pipeline.stages import open_store
+
+    inbox = tmp_path / "inbox"
+    inbox.mkdir()
+    for i in range(run._HASH_CHUNK + 2):
+        (inbox / f"GS26-{i:05}_rack_drive.csv").write_text(f"# gear_set_serial: GS26-{i:05}\n", encoding="utf-8")
+    _, engine, sessions, _ = open_store(tmp_path / "data", db_url)
+    items, _ = settled(scan(inbox)[0], settle_s=0)
+    summary = run.IngestSummary()
+    dest = run.Destinations(tmp_path / "data" / "archive", tmp_path / "data" / "quarantine")
+
+    jobs = run._unread(items, inbox, sessions, dest, summary, on_file=None)
+    first = next(jobs)
+    last = items[-1].path
+    with last.open("a", encoding="utf-8") as fh:          # the station still writing the last file
+        fh.write("# station: EOL-4\n")
+    rest = list(jobs)
+    engine.dispose()
+
+    assert first == (items[0], sha256_of(items[0].path))
+    assert [item for item, _ in rest] == items[1:-1]               # hashed later, in inbox order
+    assert summary.settling == [str(last)] and summary.counts == {}

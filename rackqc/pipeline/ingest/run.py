@@ -74,8 +74,10 @@ BATCH = 16
 #: busy across a window's end, few enough that their results never pile up in this process, and
 #: that the first window's hashing (:func:`_unread`), which the workers wait for, is short.
 WINDOW = 16 * BATCH
-#: Files a worker takes at a time: fewer messages for the pool's threads in this process to handle.
-CHUNKSIZE = 8
+#: Files a worker takes at a time, a batch: the writer waits for a whole batch anyway, and fewer, larger
+#: messages cost the pool's threads in this process less (0.58 against 0.86-0.91 ms a file of its CPU
+#: with 2 files a task, 615 files, docs/performance.md "The writer's share").
+CHUNKSIZE = BATCH
 #: Files hashed, then looked up in the ingest log, at a time (within every database's IN-list limit).
 _HASH_CHUNK = 64
 
