@@ -163,7 +163,7 @@ class IngestPass:
     """One timed ingestion of the bench logs into a fresh store: seconds of wall and CPU."""
 
     wall_s: float
-    writer_cpu_s: float       # this process: the database writer (with --workers 1, all of the work)
+    writer_cpu_s: float       # this process, the database writer (with --workers 1, all of the work), less the sampler
     readers_cpu_s: float      # the reader processes, sampled, less what each had spent before the pass
     not_counted_s: float      # what the processes alive at the start had spent before it (the forkserver's imports)
     load: float               # 1-minute load average at the start
@@ -188,12 +188,16 @@ def ingest_pass(template: Path, staged: Path, folder: Path, workers: int | None,
     load = os.getloadavg()[0]
     me = psutil.Process()
     workers_cpu: dict[int, float] = {}
+    watcher_cpu = [0.0]
     done = threading.Event()
 
     def watch() -> None:          # the reader processes' CPU, sampled: they end before we could ask
         while not done.wait(0.05):
             for child in me.children():
                 sample_tree(child, workers_cpu)
+        # Sampling /proc 20 times a second is this process's CPU too, but not the writer's: it is
+        # subtracted (0.1-0.5 ms a file at 615 files, more the longer a loaded machine makes the pass).
+        watcher_cpu[0] = time.thread_time()
 
     # The forkserver, started by the untimed ingest above or an earlier pass, is alive already and has
     # spent its imports' CPU (1-2 s): only what each process spends from here on is the timed run's.
@@ -211,6 +215,7 @@ def ingest_pass(template: Path, staged: Path, folder: Path, workers: int | None,
     wall, writer_cpu = time.perf_counter() - start, time.process_time() - cpu
     done.set()
     watcher.join()
+    writer_cpu -= watcher_cpu[0]
     n = sum(1 for p in staged.rglob("*") if p.is_file())
     assert summary.counts["ingested"] == n, summary.counts
     readers_cpu = sum(seconds - before.get(pid, 0.0) for pid, seconds in workers_cpu.items())

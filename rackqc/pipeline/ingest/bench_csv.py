@@ -108,7 +108,9 @@ def _read_data(raw: bytes, start: int, names: list[str], path: Path,
     if end == start:
         return {name: np.empty(0) for name in names}
     options = dict(
-        read_options=pacsv.ReadOptions(column_names=names),
+        # One thread: the ingest pool's processes are the parallelism, and pyarrow's threads only
+        # contend with them for the cores (a ~200 kB bench log is one of its 1 MB blocks: nothing to split).
+        read_options=pacsv.ReadOptions(column_names=names, use_threads=False),
         # Blank lines must stay rows, or line numbers in messages would drift.
         parse_options=pacsv.ParseOptions(ignore_empty_lines=False),
         # No null spellings: an empty or "NA" cell is an error, not a NaN.
