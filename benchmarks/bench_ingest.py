@@ -156,6 +156,10 @@ def codec_costs(files: list[Path], scratch: Path) -> list[tuple[str, float, floa
 
 #: Pairs of passes (bare read, then ingest) in alternation; the verdict is the median pair's ratio.
 PAIRS = 3
+#: Seconds between samples of the reader processes' CPU. Every 0.05 s the sampling itself cost
+#: 0.1-0.5 ms a file (615 files), load on the two cores the ingest runs on; the workers idle at the
+#: end of a pass, waiting for the writer, so the last interval they are not sampled costs them little.
+SAMPLE_S = 0.2
 
 
 @dataclass
@@ -192,11 +196,10 @@ def ingest_pass(template: Path, staged: Path, folder: Path, workers: int | None,
     done = threading.Event()
 
     def watch() -> None:          # the reader processes' CPU, sampled: they end before we could ask
-        while not done.wait(0.05):
+        while not done.wait(SAMPLE_S):
             for child in me.children():
                 sample_tree(child, workers_cpu)
-        # Sampling /proc 20 times a second is this process's CPU too, but not the writer's: it is
-        # subtracted (0.1-0.5 ms a file at 615 files, more the longer a loaded machine makes the pass).
+        # Sampling /proc is this process's CPU too, but not the writer's: it is subtracted.
         watcher_cpu[0] = time.thread_time()
 
     # The forkserver, started by the untimed ingest above or an earlier pass, is alive already and has
