@@ -88,3 +88,30 @@ def test_the_roll_explanation_names_the_physics_in_plant_words():
     sentences = [s for s in ROLL_EXPLANATION.split(". ") if s]
     assert 3 <= len(sentences) <= 6
     assert "two consecutive rack vanes" in ROLL_EXPLANATION and "deg" in ROLL_EXPLANATION
+
+
+@pytest.mark.parametrize("drive", ["rack_drive", "pinion_drive"])
+def test_the_compiled_newton_takes_the_python_newtons_steps(drive):
+    # kernel "numba" runs Newton, its line search and the state at the solution compiled; "balances"
+    # is the path before it (solver.newton in Python on the same compiled balances, the state at the
+    # solution by numpy). Same iterates, so the same equilibria bit for bit on a production-scatter
+    # rack. The forces at the solution come from the kernel's integration instead of numpy's: a
+    # penetration of µm computed from plane offsets of 16 mm carries ~1e-15 mm of rounding, which
+    # the stiff mesh (K_flank / b = 2.5e7 N/mm²) makes 1e-7 N on a flank, so the two agree to
+    # ~1e-9 of a flank's load and the drive load, a difference of flank loads, to a few µN
+    # (8e-9 of the rack force over 43 runs of a generated plant; docs/performance.md).
+    kin = KIN if drive == "rack_drive" else Kinematics.pinion_drive(PRODUCT, stroke_mm=60.0)
+    new = MultibodyModel(PRODUCT).solve(RACK, kin, drive)
+    old = MultibodyModel(PRODUCT, kernel="balances").solve(RACK, kin, drive)
+    assert new.converged.all() and np.array_equal(new.converged, old.converged)
+    assert np.array_equal(new.iterations, old.iterations)
+    for mine, theirs in ((new.rack_position_mm, old.rack_position_mm), (new.pinion_angle_deg, old.pinion_angle_deg),
+                         (new.prediction.yoke_position_um, old.prediction.yoke_position_um),
+                         (new.prediction.rack_roll_deg, old.prediction.rack_roll_deg)):
+        assert np.abs(mine - theirs).max() <= 1e-9 * np.abs(theirs).max()
+    for mine, theirs in ((new.tooth_force_N, old.tooth_force_N), (new.normal_force_N, old.normal_force_N),
+                         (new.prediction.rack_force_N, old.prediction.rack_force_N),
+                         (new.prediction.pinion_torque_Nm, old.prediction.pinion_torque_Nm)):
+        assert np.abs(mine - theirs).max() <= 2e-8 * np.abs(theirs).max()
+    assert np.abs(new.mesh_drive_N - old.mesh_drive_N).max() < 1e-5                      # N
+    assert np.abs(new.potential_Nmm - old.potential_Nmm).max() <= 1e-10 * np.abs(old.potential_Nmm).max()

@@ -1,16 +1,20 @@
-"""The contact balance compiled: flank_line's integration along the face and equilibrium's
-sums, one loop over the flanks (docs/models.md, "Cost").
+"""The contact balance and Newton compiled: flank_line's integration along the face,
+equilibrium's sums and solver.newton's iteration (docs/models.md, "Cost").
 
 What Newton asks at every iteration, the residual ∂U/∂q, the stiffness matrix and the
 potential U at many positions at once, is equilibrium.contact_state + balance +
 MultibodyModel._potential. In numpy those evaluate every flank's three face pieces in
 some thirty passes over temporaries of ~27,000 elements, each pass a numpy call; here each
-flank is taken once, its pieces, loaded intervals and Gauss sums computed in registers.
-It is the same mathematics, step by step, as flank_line.loaded_intervals (concave δ on
-each piece, the tangent bound, bracketed Newton from the second-order guess), and the
-involute and its tangency are pinion_surface's own functions compiled; the numpy path
-stays the reference (tests/physics/test_multibody_solver.py holds the two together) and
-computes the forces per flank and the drive load once a run.
+flank is taken once, its pieces, loaded intervals and Gauss sums computed in registers
+(:func:`_flank_into`). It is the same mathematics, step by step, as flank_line.loaded_intervals
+(concave δ on each piece, the tangent bound, bracketed Newton from the second-order guess), and
+the involute and its tangency are pinion_surface's own functions compiled; the numpy path
+stays the reference (tests/physics/test_multibody_solver.py holds the two together).
+
+:func:`balance_kernel` is that evaluation for Newton in Python (solver.newton); :func:`newton_kernel`
+runs Newton itself, with its line search, position by position, and keeps the flank forces and
+the drive load of the last evaluation, the state at the solution, which numpy's contact_state
+computed once more per pass: together 40 % of a run (docs/performance.md, "Multibody model").
 
 Compiled on first use with ``cache=True``: the first process on a machine pays numba's
 compile (its first run 4.2 s CPU with the imports), every later one loads it from the
@@ -89,6 +93,86 @@ def _end(g, nx, ny, nz, offset, chi0, side, shift, yoke, top, d, g_top, c, outer
 
 
 @_jit
+def _flank_into(g, bounds, edges, grad, nx0, ny, nz0, off, chi_off, sd, stiffness, w, phi, theta, shift, free,
+                exponent, xi, wi, residual, jacobian, energy, p, forces, at_flank, driven, drive):
+    """One flank's balance added to residual[p], jacobian[p] and energy[p]; its force to
+    forces[at_flank] and force · ∂δ/∂q[driven] to drive[p] (equilibrium.flank_forces and the drive
+    load of MultibodyModel._solved). Node by node into the sums, in the order balance_kernel has always
+    summed them, so that Newton sees the same balances to the last bit."""
+    k = free.size
+    half_face = 0.5 * g[6]
+    lead = g[5]
+    cos_phi, sin_phi = math.cos(phi), math.sin(phi)
+    nx = nx0 * cos_phi + nz0 * sin_phi          # contact.rolled_normal
+    nz = nz0 * cos_phi - nx0 * sin_phi
+    chi0 = theta + chi_off
+    # flank_line.face_pieces: where u* crosses the form-edge end, form, tip and reach.
+    u_centre = _contact_roll(ny, nz, chi0, sd, g[2])
+    for b in range(4):
+        num, den = u_centre - bounds[b], sd * lead
+        if den != 0.0:
+            edges[b] = num / den
+        else:
+            edges[b] = math.inf if num > 0.0 else (-math.inf if num < 0.0 else 0.0)
+    for piece in range(3):
+        lo = min(max(min(edges[piece], edges[piece + 1]), -half_face), half_face)
+        hi = min(max(max(edges[piece], edges[piece + 1]), lo), half_face)
+        if not hi > lo:
+            continue
+        # flank_line.loaded_intervals on this piece.
+        d_lo, g_lo, c_lo, _, _ = _at(g, nx, ny, nz, off, chi0, sd, shift, w, lo)
+        d_hi, g_hi, _, _, _ = _at(g, nx, ny, nz, off, chi0, sd, shift, w, hi)
+        rising, falling = g_lo > 0.0, g_hi < 0.0
+        if rising and falling:
+            meet = min(max((d_hi - d_lo + g_lo * lo - g_hi * hi) / (g_lo - g_hi), lo), hi)
+            bound = d_lo + g_lo * (meet - lo)
+        else:
+            bound = d_hi if rising else d_lo
+        if not bound > 0.0:
+            continue
+        top = hi if rising else lo
+        if rising and falling:
+            guess = lo - g_lo / c_lo
+            guess = lo if math.isnan(guess) else min(max(guess, lo), hi)
+            top = _root(g, nx, ny, nz, off, chi0, sd, shift, w, lo, hi, True, guess, True)
+        d_top, g_top, c_top, _, _ = _at(g, nx, ny, nz, off, chi0, sd, shift, w, top)
+        if not d_top > 0.0:
+            continue
+        left = lo if not d_lo < 0.0 else _end(g, nx, ny, nz, off, chi0, sd, shift, w, top, d_top, g_top,
+                                             c_top, lo, -1.0)
+        right = hi if not d_hi < 0.0 else _end(g, nx, ny, nz, off, chi0, sd, shift, w, top, d_top, g_top,
+                                              c_top, hi, 1.0)
+        if not right > left:
+            continue
+        # equilibrium.contact_state and balance: Gauss nodes on [left, right].
+        mid, half = 0.5 * (left + right), 0.5 * (right - left)
+        for n in range(xi.size):
+            x = mid + half * xi[n]
+            delta, _, _, y, z = _at(g, nx, ny, nz, off, chi0, sd, shift, w, x)
+            if not delta > 0.0:
+                continue
+            scale = stiffness * half * wi[n]
+            if exponent == 1.0:
+                force, rate = scale * delta, scale
+            else:
+                power = delta ** (exponent - 1.0)
+                force, rate = scale * power * delta, exponent * scale * power
+            # contact.penetration_gradient
+            grad[0] = -nz
+            grad[1] = nx * (z + g[1] + w) - nz * x
+            grad[2] = nz * y - ny * z
+            grad[3] = -ny
+            for a in range(k):
+                ga = grad[free[a]]
+                residual[p, a] += force * ga
+                for c in range(k):
+                    jacobian[p, a, c] += rate * ga * grad[free[c]]
+            energy[p] += force * delta / (exponent + 1.0)
+            forces[at_flank] += force
+            drive[p] += force * grad[driven]
+
+
+@_jit
 def balance_kernel(g, row, normal_x, normal_y, normal_z, offset, chi_offset, side, stiffness,
                    slot, pose, free, exponent, xi, wi, preload_N, rate_N_per_mm):
     """Residual (m, k), stiffness matrix (m, k, k) and potential (m,) at the m positions
@@ -101,86 +185,157 @@ def balance_kernel(g, row, normal_x, normal_y, normal_z, offset, chi_offset, sid
     residual = np.zeros((m, k))
     jacobian = np.zeros((m, k, k))
     energy = np.zeros(m)
-    half_face = 0.5 * g[6]
-    lead = g[5]
-    bounds = np.array([g[7], g[3], g[4], g[4] + g[8]])
-    edges = np.empty(4)
-    grad = np.empty(4)
+    bounds, edges, grad = _bounds(g), np.empty(4), np.empty(4)
+    forces, drive = np.zeros(1), np.zeros(m)          # not asked for here
     for i in range(row.size):
         p = slot[row[i]]
         if p < 0:
             continue
-        w, phi, theta, shift = pose[p, 0], pose[p, 1], pose[p, 2], pose[p, 3]
-        cos_phi, sin_phi = math.cos(phi), math.sin(phi)
-        nx = normal_x[i] * cos_phi + normal_z[i] * sin_phi          # contact.rolled_normal
-        nz = normal_z[i] * cos_phi - normal_x[i] * sin_phi
-        ny, off, sd = normal_y[i], offset[i], side[i]
-        chi0 = theta + chi_offset[i]
-        # flank_line.face_pieces: where u* crosses the form-edge end, form, tip and reach.
-        u_centre = _contact_roll(ny, nz, chi0, sd, g[2])
-        for b in range(4):
-            num, den = u_centre - bounds[b], sd * lead
-            if den != 0.0:
-                edges[b] = num / den
-            else:
-                edges[b] = math.inf if num > 0.0 else (-math.inf if num < 0.0 else 0.0)
-        for piece in range(3):
-            lo = min(max(min(edges[piece], edges[piece + 1]), -half_face), half_face)
-            hi = min(max(max(edges[piece], edges[piece + 1]), lo), half_face)
-            if not hi > lo:
-                continue
-            # flank_line.loaded_intervals on this piece.
-            d_lo, g_lo, c_lo, _, _ = _at(g, nx, ny, nz, off, chi0, sd, shift, w, lo)
-            d_hi, g_hi, _, _, _ = _at(g, nx, ny, nz, off, chi0, sd, shift, w, hi)
-            rising, falling = g_lo > 0.0, g_hi < 0.0
-            if rising and falling:
-                meet = min(max((d_hi - d_lo + g_lo * lo - g_hi * hi) / (g_lo - g_hi), lo), hi)
-                bound = d_lo + g_lo * (meet - lo)
-            else:
-                bound = d_hi if rising else d_lo
-            if not bound > 0.0:
-                continue
-            top = hi if rising else lo
-            if rising and falling:
-                guess = lo - g_lo / c_lo
-                guess = lo if math.isnan(guess) else min(max(guess, lo), hi)
-                top = _root(g, nx, ny, nz, off, chi0, sd, shift, w, lo, hi, True, guess, True)
-            d_top, g_top, c_top, _, _ = _at(g, nx, ny, nz, off, chi0, sd, shift, w, top)
-            if not d_top > 0.0:
-                continue
-            left = lo if not d_lo < 0.0 else _end(g, nx, ny, nz, off, chi0, sd, shift, w, top, d_top, g_top,
-                                                 c_top, lo, -1.0)
-            right = hi if not d_hi < 0.0 else _end(g, nx, ny, nz, off, chi0, sd, shift, w, top, d_top, g_top,
-                                                  c_top, hi, 1.0)
-            if not right > left:
-                continue
-            # equilibrium.contact_state and balance: Gauss nodes on [left, right].
-            mid, half = 0.5 * (left + right), 0.5 * (right - left)
-            for n in range(xi.size):
-                x = mid + half * xi[n]
-                delta, _, _, y, z = _at(g, nx, ny, nz, off, chi0, sd, shift, w, x)
-                if not delta > 0.0:
-                    continue
-                scale = stiffness[i] * half * wi[n]
-                if exponent == 1.0:
-                    force, rate = scale * delta, scale
-                else:
-                    power = delta ** (exponent - 1.0)
-                    force, rate = scale * power * delta, exponent * scale * power
-                # contact.penetration_gradient
-                grad[0] = -nz
-                grad[1] = nx * (z + g[1] + w) - nz * x
-                grad[2] = nz * y - ny * z
-                grad[3] = -ny
-                for a in range(k):
-                    ga = grad[free[a]]
-                    residual[p, a] += force * ga
-                    for c in range(k):
-                        jacobian[p, a, c] += rate * ga * grad[free[c]]
-                energy[p] += force * delta / (exponent + 1.0)
+        _flank_into(g, bounds, edges, grad, normal_x[i], normal_y[i], normal_z[i], offset[i], chi_offset[i],
+                    side[i], stiffness[i], pose[p, 0], pose[p, 1], pose[p, 2], pose[p, 3], free, exponent, xi,
+                    wi, residual, jacobian, energy, p, forces, 0, 0, drive)
     for p in range(m):
-        w = pose[p, 0]
-        residual[p, 0] += preload_N + rate_N_per_mm * w
-        jacobian[p, 0, 0] += rate_N_per_mm
-        energy[p] += preload_N * w + 0.5 * rate_N_per_mm * w * w
+        _spring_into(residual, jacobian, energy, p, pose[p, 0], preload_N, rate_N_per_mm)
     return residual, jacobian, energy
+
+
+@_jit
+def _bounds(g):
+    """The roll parameters where a flank's face pieces meet (flank_line.face_pieces): the form
+    edge's end, the form and tip circles, the reach past the tip."""
+    return np.array([g[7], g[3], g[4], g[4] + g[8]])
+
+
+@_jit
+def _spring_into(residual, jacobian, energy, p, w, preload_N, rate_N_per_mm):
+    """The preloaded yoke spring's part of the balance at position p (yoke travel w, mm)."""
+    residual[p, 0] += preload_N + rate_N_per_mm * w
+    jacobian[p, 0, 0] += rate_N_per_mm
+    energy[p] += preload_N * w + 0.5 * rate_N_per_mm * w * w
+
+
+@_jit
+def newton_kernel(g, first, normal_x, normal_y, normal_z, offset, chi_offset, side, stiffness, flank, start, free,
+                  driven, exponent, xi, wi, preload_N, rate_N_per_mm, residual_scale, step_cap, tolerance,
+                  max_iterations, n_flanks, armijo, halvings, search_from):
+    """solver.newton on every position, compiled, with the balances of :func:`balance_kernel` and
+    the state at each solution.
+
+    The flanks of position p are first[p]:first[p + 1] (ContactSet's rows are sorted). Position
+    by position it is the same iteration as the batched solver.newton and _descend (whose rows
+    share nothing), step for step in the same arithmetic, the k×k solve by the same LAPACK
+    routine as numpy's, so the iterates are the same; it saves the Python around them
+    (docs/performance.md, "Multibody model"). armijo, halvings, search_from: solver's ARMIJO,
+    HALVINGS and SEARCH_FROM, read by the caller at each call.
+
+    Returns the poses (n, 4), the residual (n, k), Newton iterations (n,), convergence (n,), the
+    normal force on each pinion flank (n, n_flanks) and Σ f ∂δ/∂q[driven] (n,) and the potential
+    U (n,) at the solution.
+    """
+    n, k = start.shape[0], free.size
+    pose_out = start.copy()
+    residual_out = np.zeros((n, k))
+    iterations = np.zeros(n, dtype=np.int64)
+    converged = np.zeros(n, dtype=np.bool_)
+    forces_out = np.zeros((n, n_flanks))
+    drive_out = np.zeros(n)
+    energy_out = np.zeros(n)
+    bounds, edges, grad = _bounds(g), np.empty(4), np.empty(4)
+    # The state at the accepted iterate (r, jac, energy, its forces and drive) and at a trial step.
+    r, jac, energy = np.zeros((1, k)), np.zeros((1, k, k)), np.zeros(1)
+    forces, drive = np.zeros(n_flanks), np.zeros(1)
+    tr, tj, te = np.zeros((1, k)), np.zeros((1, k, k)), np.zeros(1)
+    t_forces, t_drive = np.zeros(n_flanks), np.zeros(1)
+    pose, trial_pose = np.empty(4), np.empty(4)
+    step, trial, regular, rhs = np.empty(k), np.empty(k), np.empty((k, k)), np.empty(k)
+    limit = tolerance * residual_scale
+    for p in range(n):
+        lo, hi = first[p], first[p + 1]
+        pose[:] = start[p]
+        _position_into(g, bounds, edges, grad, lo, hi, normal_x, normal_y, normal_z, offset, chi_offset, side,
+                       stiffness, flank, pose, free, exponent, xi, wi, preload_N, rate_N_per_mm, driven,
+                       r, jac, energy, forces, drive)
+        count = 0
+        done = False
+        for _ in range(max_iterations + 1):
+            done = True
+            for a in range(k):
+                done = done and abs(r[0, a]) < limit[a]
+            if done or count >= max_iterations:
+                break
+            # solver._solve: a diagonal 1e-12 of the largest keeps a contactless position solvable.
+            largest = 0.0
+            for a in range(k):
+                largest = max(largest, abs(jac[0, a, a]))
+            floor = 1e-12 * largest + 1e-300
+            finite = True
+            for a in range(k):
+                rhs[a] = -r[0, a]
+                finite = finite and math.isfinite(rhs[a])
+                for c in range(k):
+                    regular[a, c] = jac[0, a, c] + (floor if a == c else 0.0)
+                    finite = finite and math.isfinite(regular[a, c])
+            if finite:
+                step[:] = np.linalg.solve(regular, rhs)
+            else:
+                step[:] = np.nan           # as numpy's solve gives: the position does not converge
+            worst = 1.0                    # the cap: no |step| beyond step_cap
+            for a in range(k):
+                worst = max(worst, abs(step[a]) / step_cap[a])
+            # solver._descend at this position.
+            slope = 0.0
+            size = 0.0
+            for a in range(k):
+                step[a] = step[a] / worst
+                slope += r[0, a] * step[a]
+                size = max(size, abs(r[0, a]) / residual_scale[a])
+            search = count >= search_from
+            for halving in range(halvings + 1):
+                factor = 0.5 ** halving
+                trial_pose[:] = pose
+                for a in range(k):
+                    trial[a] = step[a] * factor
+                    trial_pose[free[a]] = pose[free[a]] + trial[a]
+                _position_into(g, bounds, edges, grad, lo, hi, normal_x, normal_y, normal_z, offset, chi_offset,
+                               side, stiffness, flank, trial_pose, free, exponent, xi, wi, preload_N,
+                               rate_N_per_mm, driven, tr, tj, te, t_forces, t_drive)
+                rounding = 1e-12 * (abs(energy[0]) + 1.0)
+                worst_trial = 0.0
+                for a in range(k):
+                    worst_trial = max(worst_trial, abs(tr[0, a]) / residual_scale[a])
+                if ((te[0] <= energy[0] + armijo * factor * slope + rounding) or (worst_trial < 0.5 * size)
+                        or halving == halvings or not search):
+                    break
+            pose[:] = trial_pose
+            r[:] = tr
+            jac[:] = tj
+            energy[:] = te
+            forces[:] = t_forces
+            drive[:] = t_drive
+            count += 1
+        pose_out[p] = pose
+        residual_out[p] = r[0]
+        iterations[p] = count
+        converged[p] = done
+        forces_out[p] = forces
+        drive_out[p] = drive[0]
+        energy_out[p] = energy[0]
+    return pose_out, residual_out, iterations, converged, forces_out, drive_out, energy_out
+
+
+@_jit
+def _position_into(g, bounds, edges, grad, lo, hi, normal_x, normal_y, normal_z, offset, chi_offset, side,
+                   stiffness, flank, pose, free, exponent, xi, wi, preload_N, rate_N_per_mm, driven,
+                   residual, jacobian, energy, forces, drive):
+    """The balance, potential, flank forces and drive sum of one position at ``pose`` (4,), from
+    its flanks lo:hi, into the (cleared) arrays of one row."""
+    residual[:] = 0.0
+    jacobian[:] = 0.0
+    energy[:] = 0.0
+    forces[:] = 0.0
+    drive[:] = 0.0
+    for i in range(lo, hi):
+        _flank_into(g, bounds, edges, grad, normal_x[i], normal_y[i], normal_z[i], offset[i], chi_offset[i],
+                    side[i], stiffness[i], pose[0], pose[1], pose[2], pose[3], free, exponent, xi, wi, residual,
+                    jacobian, energy, 0, forces, flank[i], driven, drive)
+    _spring_into(residual, jacobian, energy, 0, pose[0], preload_N, rate_N_per_mm)

@@ -19,6 +19,7 @@ from rackqc.domain.product import Product
 from rackqc.physics.analytical import per_space_values
 from rackqc.physics.geometry import RackGeometry
 from rackqc.physics.interpolate import along_stroke
+from rackqc.physics.multibody import solver
 from rackqc.physics.multibody.channels import drive_force_N, flank_friction_mu
 from rackqc.physics.multibody.contact import CHORD_FACET_MM, RACK_PINION_STIFFNESS_N_PER_MM, flank_stiffness
 from rackqc.physics.multibody.equilibrium import (
@@ -34,7 +35,7 @@ from rackqc.physics.multibody.equilibrium import (
     spaces_in_reach,
 )
 from rackqc.physics.multibody.flank_line import legendre
-from rackqc.physics.multibody.kernel import balance_kernel, geometry
+from rackqc.physics.multibody.kernel import balance_kernel, geometry, newton_kernel
 from rackqc.physics.multibody.pinion_surface import PinionFlanks, pinion_flanks
 from rackqc.physics.multibody.rack_flanks import FlankPlanes, rack_flank_planes
 from rackqc.physics.multibody.solver import newton
@@ -71,6 +72,8 @@ WARM_STRIDES = (16, 4, 1)
 #: Newton step caps per coordinate (w mm, φ rad, θ rad, s mm): a few µm of
 #: penetration each, so a step never jumps far past a change of contact set.
 _STEP_CAP = np.array([5e-3, 5e-4, 5e-4, 5e-3])
+#: How Newton is run (MultibodyModel's ``kernel``): all compiled, the balances compiled, numpy.
+KERNELS = ("numba", "balances", "numpy")
 
 
 @dataclass(eq=False)
@@ -161,8 +164,10 @@ class MultibodyModel:
     product's mesh_mu (:func:`flank_friction_mu`). tolerance: equilibrium
     residual, relative to the preload (N) and preload · r_p (N·mm).
     warm_strides, chunk_positions, kernel: how the positions are solved, not what
-    (WARM_STRIDES, CHUNK_POSITIONS; kernel "numba" evaluates Newton's balances by the
-    compiled kernel.py, "numpy" by equilibrium.py, the reference); ``(1,), 256, "numpy"``
+    (WARM_STRIDES, CHUNK_POSITIONS; kernel "numba" runs Newton, its line search and the state
+    at the solution compiled, kernel.newton_kernel; "balances" compiles Newton's balances alone,
+    kernel.balance_kernel, with solver.newton and the state at the solution in numpy, as before
+    issue 15 part 4; "numpy" is the reference, equilibrium.py throughout); ``(1,), 256, "numpy"``
     is the solver before it was made faster, kept for benchmarks/bench_multibody.py.
     """
 
@@ -191,8 +196,8 @@ class MultibodyModel:
             raise ValueError(f"warm_strides must end with 1 (every position solved), got {warm_strides}")
         self.warm_strides = tuple(warm_strides)
         self.chunk_positions = chunk_positions
-        if kernel not in ("numba", "numpy"):
-            raise ValueError(f"kernel must be 'numba' or 'numpy', got {kernel!r}")
+        if kernel not in KERNELS:
+            raise ValueError(f"kernel must be one of {', '.join(map(repr, KERNELS))}, got {kernel!r}")
         self.kernel = kernel
         self._flanks: PinionFlanks | None = None
 
@@ -281,9 +286,37 @@ class MultibodyModel:
         contacts = contact_set(planes, flanks, start, reference, self.flank_stiffness_N_per_mm)
         usable = inside & _reach_is_measured(planes, flanks, start[:, S])
         free = FREE[drive]
-        make = self._kernel_evaluate if self.kernel == "numba" else self._numpy_evaluate
+        if self.kernel == "numba":
+            return self._compiled(flanks, contacts, start, analytical_start, usable, drive)
+        make = self._kernel_evaluate if self.kernel == "balances" else self._numpy_evaluate
         return self._solved(flanks, contacts, start, analytical_start, usable, drive,
                             make(flanks, contacts, start, free))
+
+    def _compiled(self, flanks: PinionFlanks, contacts, start, analytical_start, usable, drive: str) -> _Solved:
+        """Newton and the state at its solutions by kernel.newton_kernel: the iterates of
+        :meth:`_solved` with the kernel's balances, without the Python around them."""
+        free, driven = FREE[drive], _driven(drive)
+        yoke = self.product.yoke
+        xi, wi = legendre(self.nodes)
+        # contact_set lists the flanks position by position: position p's are first[p]:first[p + 1].
+        first = np.searchsorted(contacts.row, np.arange(start.shape[0] + 1))
+        pose, residual, iterations, converged, forces, load, energy = newton_kernel(
+            geometry(flanks), first, contacts.normal_x, contacts.normal_y, contacts.normal_z, contacts.offset,
+            contacts.chi_offset, contacts.side, contacts.stiffness, contacts.flank.astype(np.int64), start,
+            np.array(free, dtype=np.int64), driven, float(self.exponent), xi, wi, yoke.preload_N,
+            yoke.spring_rate_N_per_mm, self._residual_scale(flanks, free), _STEP_CAP[list(free)],
+            self.tolerance, self.max_iterations, 2 * flanks.teeth, solver.ARMIJO, solver.HALVINGS, solver.SEARCH_FROM)
+        if driven == THETA:
+            load = load / flanks.pitch_radius_mm
+        return _Solved(pose, forces.reshape(start.shape[0], flanks.teeth, 2), load, energy, residual, iterations,
+                       converged & usable, analytical_start)
+
+    def _residual_scale(self, flanks: PinionFlanks, free: tuple) -> np.ndarray:
+        """What Newton's tolerance is relative to, per free coordinate: the preload (N) and
+        preload · r_p (N·mm)."""
+        yoke = self.product.yoke
+        moment_scale = yoke.preload_N * flanks.pitch_radius_mm
+        return np.array([yoke.preload_N, moment_scale, moment_scale, yoke.preload_N])[list(free)]
 
     def _kernel_evaluate(self, flanks: PinionFlanks, contacts, start: np.ndarray, free: tuple):
         """Newton's evaluate(q, rows) by the compiled kernel.balance_kernel."""
@@ -331,16 +364,12 @@ class MultibodyModel:
                 evaluate) -> _Solved:
         """Newton from ``start`` with ``evaluate``; the state at the solution by the numpy path."""
         free = FREE[drive]
-        yoke = self.product.yoke
-        moment_scale = yoke.preload_N * flanks.pitch_radius_mm
-        scale = np.array([yoke.preload_N, moment_scale, moment_scale, yoke.preload_N])[list(free)]
-        solved = newton(evaluate, start[:, free], scale, _STEP_CAP[list(free)],
+        solved = newton(evaluate, start[:, free], self._residual_scale(flanks, free), _STEP_CAP[list(free)],
                         self.tolerance, self.max_iterations)
         pose = start.copy()
         pose[:, free] = solved.solution
         state = contact_state(contacts, flanks, pose, self.exponent, self.nodes)
-        # The coordinate the test drives: its ∂U is the load the drive must give.
-        driven = S if drive == "rack_drive" else THETA
+        driven = _driven(drive)
         load = np.bincount(state.row, state.force_N * state.gradient[driven], pose.shape[0])
         if driven == THETA:
             load = load / flanks.pitch_radius_mm
@@ -395,6 +424,12 @@ def start_poses(model: MultibodyModel, planes: FlankPlanes, flanks: PinionFlanks
     else:
         start[:, S] += shift
     return start
+
+
+def _driven(drive: str) -> int:
+    """The coordinate the test drives (s in the rack drive, θ in the pinion drive): its ∂U is the
+    load the drive must give."""
+    return S if drive == "rack_drive" else THETA
 
 
 def _reach_is_measured(planes: FlankPlanes, flanks: PinionFlanks, s: np.ndarray) -> np.ndarray:
