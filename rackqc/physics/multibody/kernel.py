@@ -30,11 +30,12 @@ import numpy as np
 
 from rackqc.physics.multibody.contact import REACH_ROLL
 from rackqc.physics.multibody.flank_line import ROOT_STEPS, ROOT_TOLERANCE_MM
-from rackqc.physics.multibody.pinion_surface import PinionFlanks, contact_roll, involute_point
+from rackqc.physics.multibody.pinion_surface import PinionFlanks, involute_point, normal_angle, roll_of_normal_angle
 
 _jit = numba.njit(cache=True, error_model="numpy", fastmath=False)
 _involute_point = _jit(involute_point)
-_contact_roll = _jit(contact_roll)
+_normal_angle = _jit(normal_angle)
+_roll_of_normal_angle = _jit(roll_of_normal_angle)
 
 
 def geometry(flanks: PinionFlanks) -> np.ndarray:
@@ -45,11 +46,12 @@ def geometry(flanks: PinionFlanks) -> np.ndarray:
 
 
 @_jit
-def _at(g, nx, ny, nz, offset, chi0, side, shift, yoke, x):
-    """flank_line.FlankPose.at at one station x: δ, dδ/dx, d²δ/dx², contact point y, z."""
+def _at(g, nx, ny, nz, omega_n, offset, chi0, side, shift, yoke, x):
+    """flank_line.FlankPose.at at one station x: δ, dδ/dx, d²δ/dx², contact point y, z.
+    omega_n: the flank's pinion_surface.normal_angle, the same at every station."""
     r_b, z_c, omega_b, u_min, u_max, lead = g[0], g[1], g[2], g[3], g[4], g[5]
     chi = chi0 + lead * x
-    tangency = _contact_roll(ny, nz, chi, side, omega_b)
+    tangency = _roll_of_normal_angle(omega_n, chi, side, omega_b)
     roll = min(max(tangency, u_min), u_max)
     y, z = _involute_point(roll, chi, side, r_b, omega_b)
     delta = offset - (nx * x + ny * (y + shift) + nz * (z + z_c + yoke))
@@ -59,12 +61,12 @@ def _at(g, nx, ny, nz, offset, chi0, side, shift, yoke, x):
 
 
 @_jit
-def _root(g, nx, ny, nz, offset, chi0, side, shift, yoke, lo, hi, positive_at_lo, start, of_slope):
+def _root(g, nx, ny, nz, omega_n, offset, chi0, side, shift, yoke, lo, hi, positive_at_lo, start, of_slope):
     """flank_line._bracketed_root at one piece: the root of δ (or of dδ/dx if ``of_slope``) in
     [lo, hi], Newton steps from ``start`` kept in the bracket by bisection."""
     x = start
     for _ in range(ROOT_STEPS):
-        d, s, c, _, _ = _at(g, nx, ny, nz, offset, chi0, side, shift, yoke, x)
+        d, s, c, _, _ = _at(g, nx, ny, nz, omega_n, offset, chi0, side, shift, yoke, x)
         value, derivative = (s, c) if of_slope else (d, s)
         if (value > 0.0) == positive_at_lo:
             lo = x
@@ -80,7 +82,7 @@ def _root(g, nx, ny, nz, offset, chi0, side, shift, yoke, lo, hi, positive_at_lo
 
 
 @_jit
-def _end(g, nx, ny, nz, offset, chi0, side, shift, yoke, top, d, g_top, c, outer, sign):
+def _end(g, nx, ny, nz, omega_n, offset, chi0, side, shift, yoke, top, d, g_top, c, outer, sign):
     """One end of a loaded interval beyond its top (flank_line.loaded_intervals, the ends)."""
     slope = sign * g_top
     step = 2.0 * d / (math.sqrt(slope * slope - 2.0 * c * d) - slope)
@@ -89,7 +91,7 @@ def _end(g, nx, ny, nz, offset, chi0, side, shift, yoke, top, d, g_top, c, outer
         guess = outer
     guess = min(max(guess, min(top, outer)), max(top, outer))
     lo, hi = (outer, top) if sign < 0 else (top, outer)
-    return _root(g, nx, ny, nz, offset, chi0, side, shift, yoke, lo, hi, sign > 0, guess, False)
+    return _root(g, nx, ny, nz, omega_n, offset, chi0, side, shift, yoke, lo, hi, sign > 0, guess, False)
 
 
 @_jit
@@ -107,7 +109,8 @@ def _flank_into(g, bounds, edges, grad, nx0, ny, nz0, off, chi_off, sd, stiffnes
     nz = nz0 * cos_phi - nx0 * sin_phi
     chi0 = theta + chi_off
     # flank_line.face_pieces: where u* crosses the form-edge end, form, tip and reach.
-    u_centre = _contact_roll(ny, nz, chi0, sd, g[2])
+    omega_n = _normal_angle(ny, nz, sd)                       # once a flank: its ~10 stations share it
+    u_centre = _roll_of_normal_angle(omega_n, chi0, sd, g[2])
     for b in range(4):
         num, den = u_centre - bounds[b], sd * lead
         if den != 0.0:
@@ -120,8 +123,8 @@ def _flank_into(g, bounds, edges, grad, nx0, ny, nz0, off, chi_off, sd, stiffnes
         if not hi > lo:
             continue
         # flank_line.loaded_intervals on this piece.
-        d_lo, g_lo, c_lo, _, _ = _at(g, nx, ny, nz, off, chi0, sd, shift, w, lo)
-        d_hi, g_hi, _, _, _ = _at(g, nx, ny, nz, off, chi0, sd, shift, w, hi)
+        d_lo, g_lo, c_lo, _, _ = _at(g, nx, ny, nz, omega_n, off, chi0, sd, shift, w, lo)
+        d_hi, g_hi, _, _, _ = _at(g, nx, ny, nz, omega_n, off, chi0, sd, shift, w, hi)
         rising, falling = g_lo > 0.0, g_hi < 0.0
         if rising and falling:
             meet = min(max((d_hi - d_lo + g_lo * lo - g_hi * hi) / (g_lo - g_hi), lo), hi)
@@ -134,13 +137,13 @@ def _flank_into(g, bounds, edges, grad, nx0, ny, nz0, off, chi_off, sd, stiffnes
         if rising and falling:
             guess = lo - g_lo / c_lo
             guess = lo if math.isnan(guess) else min(max(guess, lo), hi)
-            top = _root(g, nx, ny, nz, off, chi0, sd, shift, w, lo, hi, True, guess, True)
-        d_top, g_top, c_top, _, _ = _at(g, nx, ny, nz, off, chi0, sd, shift, w, top)
+            top = _root(g, nx, ny, nz, omega_n, off, chi0, sd, shift, w, lo, hi, True, guess, True)
+        d_top, g_top, c_top, _, _ = _at(g, nx, ny, nz, omega_n, off, chi0, sd, shift, w, top)
         if not d_top > 0.0:
             continue
-        left = lo if not d_lo < 0.0 else _end(g, nx, ny, nz, off, chi0, sd, shift, w, top, d_top, g_top,
+        left = lo if not d_lo < 0.0 else _end(g, nx, ny, nz, omega_n, off, chi0, sd, shift, w, top, d_top, g_top,
                                              c_top, lo, -1.0)
-        right = hi if not d_hi < 0.0 else _end(g, nx, ny, nz, off, chi0, sd, shift, w, top, d_top, g_top,
+        right = hi if not d_hi < 0.0 else _end(g, nx, ny, nz, omega_n, off, chi0, sd, shift, w, top, d_top, g_top,
                                               c_top, hi, 1.0)
         if not right > left:
             continue
@@ -148,7 +151,7 @@ def _flank_into(g, bounds, edges, grad, nx0, ny, nz0, off, chi_off, sd, stiffnes
         mid, half = 0.5 * (left + right), 0.5 * (right - left)
         for n in range(xi.size):
             x = mid + half * xi[n]
-            delta, _, _, y, z = _at(g, nx, ny, nz, off, chi0, sd, shift, w, x)
+            delta, _, _, y, z = _at(g, nx, ny, nz, omega_n, off, chi0, sd, shift, w, x)
             if not delta > 0.0:
                 continue
             scale = stiffness * half * wi[n]

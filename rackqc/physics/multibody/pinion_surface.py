@@ -200,7 +200,18 @@ def contact_roll(normal_y, normal_z, chi, side, base_angle_rad):
     profile the penetration has its one maximum at u* (the involute is
     convex), so this is the deepest point of the profile line.
     """
-    omega = np.arctan2(-side * normal_z, -side * normal_y)
+    return roll_of_normal_angle(normal_angle(normal_y, normal_z, side), chi, side, base_angle_rad)
+
+
+def normal_angle(normal_y, normal_z, side):
+    """ω0* of :func:`contact_roll`, the polar angle of the base point whose tangent opposes the
+    plane's normal (rad): it depends on the plane and the side alone, not on the section angle χ,
+    so a flank's searches along its face need it once (kernel.py)."""
+    return np.arctan2(-side * normal_z, -side * normal_y)
+
+
+def roll_of_normal_angle(omega, chi, side, base_angle_rad):
+    """u* = ω_b - σ (ω0* + χ) of :func:`contact_roll` from ω0* (:func:`normal_angle`), rad."""
     return base_angle_rad - side * (omega + chi)
 
 
