@@ -5,7 +5,8 @@
 One rack-drive run of RP7-M20 (both strokes, ±75 mm, 0.1 mm steps: 3000
 samples) on one core, against the 0.1 s target of issue 15 and against the solver
 as it was before it (numpy, blocks of 256 positions, each from the analytical start),
-measured in the same run, lever by lever, and what a new process pays for its first
+measured in the same run, lever by lever (the last: Newton and its line search compiled,
+against the Python Newton on the compiled balances it replaced), and what a new process pays for its first
 run (numba's compile, or its cache); in the default reading of K (per
 node of chord facets) and in the one-node-per-flank reading; then how the cost
 grows with the Gauss nodes per loaded interval and with the number of rack
@@ -52,8 +53,11 @@ SOLVERS = {"before (numpy, 6 blocks of 256 positions, analytical start)":
            dict(warm_strides=(1,), chunk_positions=256, kernel="numpy"),
            "numpy, one batch, analytical start": dict(warm_strides=(1,), kernel="numpy"),
            "numpy, one batch, warm-started passes": dict(kernel="numpy"),
-           "numba kernel, one batch, analytical start": dict(warm_strides=(1,)),
-           "numba kernel, one batch, warm-started passes (default)": dict()}
+           "numba balances, one batch, analytical start": dict(warm_strides=(1,), kernel="balances"),
+           "numba balances, Python Newton, warm-started passes (before issue 15 part 4)": dict(kernel="balances"),
+           "numba Newton and balances, warm-started passes (default)": dict()}
+#: The row the default is compared with besides the first: the solver it replaced, measured in the same run.
+PREVIOUS = "numba balances, Python Newton, warm-started passes (before issue 15 part 4)"
 #: A new process's first run: imports, the kernel compiled or loaded from numba's cache, one run.
 COLD_PROCESS = """
 import time
@@ -129,15 +133,18 @@ def main() -> None:
     print(f"load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs (other work slows every figure)")
     positions = np.unique(kin.rack_position_mm).size
     print(f"one rack-drive run, default reading, by solver ({positions} positions), CPU s:")
-    before = None
+    before, times = None, {}
     for label, options in SOLVERS.items():
         m = MultibodyModel(product, **options)
         run = m.solve(rack, kin)
         cpu, wall = best_time(lambda: m.predict(rack, kin), args.repeat)
         before = cpu if before is None else before
+        times[label] = cpu
         print(f"  {label}: {cpu:.3f} s = {cpu / before:.2f} x before, {cpu / TARGET_S:.2f} x the "
               f"{TARGET_S} s target (wall {wall:.3f} s); iterations median {np.median(run.iterations):.0f}, "
               f"max {run.iterations.max()}")
+    default = list(SOLVERS)[-1]
+    print(f"  the default against the solver it replaced: {times[default] / times[PREVIOUS]:.2f} x")
     for label, facet in (("K per node of chord facets (default)", CHORD_FACET_MM), ("K per whole flank", None)):
         m = MultibodyModel(product, facet_size_mm=facet)
         run = m.solve(rack, kin)
@@ -151,10 +158,14 @@ def main() -> None:
 
     pinion = Kinematics.pinion_drive(product, stroke_mm=75.0)
     print(f"one pinion-drive run ({pinion.time_s.size} samples, each its own position), CPU s:")
-    for label in (next(iter(SOLVERS)), list(SOLVERS)[-1]):
+    pinion_times = {}
+    for label in (next(iter(SOLVERS)), PREVIOUS, list(SOLVERS)[-1]):
         m = MultibodyModel(product, **SOLVERS[label])
         tp, _ = best_time(lambda: m.predict(rack, pinion, drive="pinion_drive"), max(1, args.repeat // 2))
+        pinion_times[label] = tp
         print(f"  {label}: {tp:.3f} s")
+    ratio = pinion_times[list(SOLVERS)[-1]] / pinion_times[PREVIOUS]
+    print(f"  the default against the solver it replaced: {ratio:.2f} x")
 
     with tempfile.TemporaryDirectory() as cache:
         env = {**os.environ, "NUMBA_CACHE_DIR": cache, "PYTHONPATH": os.pathsep.join(

@@ -27,6 +27,10 @@ import math
 
 import numba
 import numpy as np
+# numba's own LAPACK entry (what its np.linalg.solve calls, scipy's dgesv): called on buffers
+# made once, a solve costs 0.18 µs instead of 0.57 µs and compiles in 0.7 s instead of 4.5 s.
+# Private to numba (numba.np.linalg since 0.49); a numba without it fails at this import.
+from numba.np.linalg import F_INT_nptype, _LAPACK, ensure_lapack
 
 from rackqc.physics.multibody.contact import REACH_ROLL
 from rackqc.physics.multibody.flank_line import ROOT_STEPS, ROOT_TOLERANCE_MM
@@ -35,6 +39,9 @@ from rackqc.physics.multibody.pinion_surface import PinionFlanks, involute_point
 _jit = numba.njit(cache=True, error_model="numpy", fastmath=False)
 _involute_point = _jit(involute_point)
 _normal_angle = _jit(normal_angle)
+ensure_lapack()
+_xgesv = _LAPACK().numba_xgesv(numba.float64)
+_DOUBLE = ord("d")          # LAPACK's kind; ord() inside the kernel would compile numba's unicode support
 _roll_of_normal_angle = _jit(roll_of_normal_angle)
 
 
@@ -250,72 +257,48 @@ def newton_kernel(g, first, normal_x, normal_y, normal_z, offset, chi_offset, si
     tr, tj, te = np.zeros((1, k)), np.zeros((1, k, k)), np.zeros(1)
     t_forces, t_drive = np.zeros(n_flanks), np.zeros(1)
     pose, trial_pose = np.empty(4), np.empty(4)
-    step, trial, regular, rhs = np.empty(k), np.empty(k), np.empty((k, k)), np.empty(k)
+    step, regular, pivots = np.empty(k), np.empty((k, k)), np.empty(k, dtype=F_INT_nptype)
     limit = tolerance * residual_scale
     for p in range(n):
         lo, hi = first[p], first[p + 1]
         pose[:] = start[p]
-        _position_into(g, bounds, edges, grad, lo, hi, normal_x, normal_y, normal_z, offset, chi_offset, side,
-                       stiffness, flank, pose, free, exponent, xi, wi, preload_N, rate_N_per_mm, driven,
-                       r, jac, energy, forces, drive)
-        count = 0
-        done = False
-        for _ in range(max_iterations + 1):
-            done = True
-            for a in range(k):
-                done = done and abs(r[0, a]) < limit[a]
-            if done or count >= max_iterations:
-                break
-            # solver._solve: a diagonal 1e-12 of the largest keeps a contactless position solvable.
-            largest = 0.0
-            for a in range(k):
-                largest = max(largest, abs(jac[0, a, a]))
-            floor = 1e-12 * largest + 1e-300
-            finite = True
-            for a in range(k):
-                rhs[a] = -r[0, a]
-                finite = finite and math.isfinite(rhs[a])
-                for c in range(k):
-                    regular[a, c] = jac[0, a, c] + (floor if a == c else 0.0)
-                    finite = finite and math.isfinite(regular[a, c])
-            if finite:
-                step[:] = np.linalg.solve(regular, rhs)
-            else:
-                step[:] = np.nan           # as numpy's solve gives: the position does not converge
-            worst = 1.0                    # the cap: no |step| beyond step_cap
-            for a in range(k):
-                worst = max(worst, abs(step[a]) / step_cap[a])
-            # solver._descend at this position.
-            slope = 0.0
-            size = 0.0
-            for a in range(k):
-                step[a] = step[a] / worst
-                slope += r[0, a] * step[a]
-                size = max(size, abs(r[0, a]) / residual_scale[a])
-            search = count >= search_from
-            for halving in range(halvings + 1):
-                factor = 0.5 ** halving
-                trial_pose[:] = pose
-                for a in range(k):
-                    trial[a] = step[a] * factor
-                    trial_pose[free[a]] = pose[free[a]] + trial[a]
-                _position_into(g, bounds, edges, grad, lo, hi, normal_x, normal_y, normal_z, offset, chi_offset,
-                               side, stiffness, flank, trial_pose, free, exponent, xi, wi, preload_N,
-                               rate_N_per_mm, driven, tr, tj, te, t_forces, t_drive)
-                rounding = 1e-12 * (abs(energy[0]) + 1.0)
+        trial_pose[:] = start[p]
+        count, halving, done = 0, -1, False           # halving -1: the start's own evaluation
+        slope = size = factor = 0.0
+        search = False
+        # One evaluation site (a second, inlined, would double numba's compile): each pass evaluates
+        # trial_pose, then either halves the step again or accepts it and takes the next Newton step.
+        while True:
+            _position_into(g, bounds, edges, grad, lo, hi, normal_x, normal_y, normal_z, offset, chi_offset, side,
+                           stiffness, flank, trial_pose, free, exponent, xi, wi, preload_N, rate_N_per_mm, driven,
+                           tr, tj, te, t_forces, t_drive)
+            if halving >= 0:
+                # solver._descend: Armijo on the potential, or the residual halved, or the last halving.
                 worst_trial = 0.0
                 for a in range(k):
                     worst_trial = max(worst_trial, abs(tr[0, a]) / residual_scale[a])
-                if ((te[0] <= energy[0] + armijo * factor * slope + rounding) or (worst_trial < 0.5 * size)
+                rounding = 1e-12 * (abs(energy[0]) + 1.0)
+                if not ((te[0] <= energy[0] + armijo * factor * slope + rounding) or (worst_trial < 0.5 * size)
                         or halving == halvings or not search):
-                    break
+                    halving += 1
+                    factor = _trial_into(trial_pose, pose, step, free, halving)
+                    continue
+                count += 1
             pose[:] = trial_pose
             r[:] = tr
             jac[:] = tj
             energy[:] = te
             forces[:] = t_forces
             drive[:] = t_drive
-            count += 1
+            done = True
+            for a in range(k):
+                done = done and abs(r[0, a]) < limit[a]
+            if done or count >= max_iterations:
+                break
+            slope, size = _capped_step_into(step, r, jac, regular, pivots, step_cap, residual_scale)
+            search = count >= search_from
+            halving = 0
+            factor = _trial_into(trial_pose, pose, step, free, halving)
         pose_out[p] = pose
         residual_out[p] = r[0]
         iterations[p] = count
@@ -342,3 +325,42 @@ def _position_into(g, bounds, edges, grad, lo, hi, normal_x, normal_y, normal_z,
                     side[i], stiffness[i], pose[0], pose[1], pose[2], pose[3], free, exponent, xi, wi, residual,
                     jacobian, energy, 0, forces, flank[i], driven, drive)
     _spring_into(residual, jacobian, energy, 0, pose[0], preload_N, rate_N_per_mm)
+
+
+@_jit
+def _capped_step_into(step, r, jac, regular, pivots, step_cap, residual_scale):
+    """solver.newton's step at one position into ``step`` (k,): Newton's, scaled down so that no
+    |step| exceeds step_cap; returns the potential's slope along it and the scaled residual's
+    largest term (solver._descend's slope and size)."""
+    k = step.size
+    # solver._solve: a diagonal 1e-12 of the largest keeps a contactless position solvable.
+    largest = 0.0
+    for a in range(k):
+        largest = max(largest, abs(jac[0, a, a]))
+    floor = 1e-12 * largest + 1e-300
+    for a in range(k):
+        step[a] = -r[0, a]
+        for c in range(k):
+            regular[c, a] = jac[0, a, c] + (floor if a == c else 0.0)         # LAPACK's column order
+    if _xgesv(_DOUBLE, k, 1, regular.ctypes, k, pivots.ctypes, step.ctypes, k) != 0:
+        step[:] = np.nan                   # singular or not finite: the position does not converge
+    worst = 1.0                            # the cap: no |step| beyond step_cap
+    for a in range(k):
+        worst = max(worst, abs(step[a]) / step_cap[a])
+    slope = 0.0
+    size = 0.0
+    for a in range(k):
+        step[a] = step[a] / worst
+        slope += r[0, a] * step[a]
+        size = max(size, abs(r[0, a]) / residual_scale[a])
+    return slope, size
+
+
+@_jit
+def _trial_into(trial_pose, pose, step, free, halving):
+    """The pose ``step`` · 0.5^halving from ``pose`` in the free coordinates; returns that factor."""
+    factor = 0.5 ** halving
+    trial_pose[:] = pose
+    for a in range(free.size):
+        trial_pose[free[a]] = pose[free[a]] + step[a] * factor
+    return factor
