@@ -50,6 +50,8 @@ LIMIT_SETS = 2000
 #: warning, "warning: …") are kept in ``warnings`` and printed, not taken for a stage.
 _STAGE_LINE = re.compile(r"^(?P<stage>ingest|compute|quality|diagnose): ")
 _MODEL_CPU = re.compile(r"(?P<model>[a-z_]+) (?P<s>[0-9.]+) s")
+#: The compute line's "runs predicted 412 analytical, 412 multibody, 0 errors": runs per model.
+_MODEL_RUNS = re.compile(r"(?P<n>[0-9]+) (?P<model>[a-z_]+)")
 
 
 #: The generated plants' last day. Ingest quarantines a bench log stamped more than two days after the
@@ -107,6 +109,17 @@ def stage_shares(stages: list[tuple[str, float, float]], wall: float, cpu: float
     return out
 
 
+def cpu_per_run(line: str) -> dict[str, tuple[int, float]]:
+    """Model -> (runs predicted, CPU seconds of their jobs in the workers: read, predict, write) from
+    the compute line (rackqc.cli.console), the figure that says what one run of a model costs in the night."""
+    if "runs predicted " not in line or "; CPU by model, " not in line:
+        return {}
+    counts = line.split("runs predicted ", 1)[1].split(" errors", 1)[0].rsplit(",", 1)[0]
+    runs = {m["model"]: int(m["n"]) for m in _MODEL_RUNS.finditer(counts)}
+    cpu = {m["model"]: float(m["s"]) for m in _MODEL_CPU.finditer(line.split("; CPU by model, ", 1)[1])}
+    return {model: (runs[model], cpu[model]) for model in cpu if runs.get(model)}
+
+
 def split_compute(shares: list[tuple], model_cpu: dict[str, float]) -> list[tuple]:
     """The compute stage's row as one row per model, its wall and CPU time split in proportion to
     the CPU seconds of each model's jobs (the compute line's "CPU by model")."""
@@ -135,6 +148,7 @@ def run_nightly(inbox: Path, work: Path, model: str = "all", diagnose: bool = Tr
     lines: list[str] = []
     warnings: list[str] = []
     model_cpu: dict[str, float] = {}
+    per_run: dict[str, tuple[int, float]] = {}
     watched, peak_tree, tree_cpu, lock = psutil.Process(proc.pid), 0, {}, threading.Lock()
 
     def read_stderr() -> None:
@@ -149,6 +163,7 @@ def run_nightly(inbox: Path, work: Path, model: str = "all", diagnose: bool = Tr
                 if match["stage"] == "compute" and "; CPU by model, " in line:
                     model_cpu.update((m["model"], float(m["s"])) for m in
                                      _MODEL_CPU.finditer(line.split("; CPU by model, ", 1)[1]))
+                    per_run.update(cpu_per_run(line))
 
     reader = threading.Thread(target=read_stderr, daemon=True)
     reader.start()
@@ -161,6 +176,7 @@ def run_nightly(inbox: Path, work: Path, model: str = "all", diagnose: bool = Tr
     after = resource.getrusage(resource.RUSAGE_CHILDREN)
     return {
         "exit": proc.returncode, "wall": wall, "stages": stages, "tail": lines[-8:], "model_cpu": model_cpu,
+        "per_run": per_run,
         "warnings": warnings,
         "cpu": (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime),
         # Sampled every 0.2 s, so each worker's last 0.2 s may be missing: a lower bound.
@@ -208,6 +224,10 @@ def main() -> None:
         rows_of = split_compute(stage_shares(r["stages"], r["wall"], r["tree_cpu"]), r["model_cpu"])
         print("    stage shares: " + "; ".join(f"{stage} {t:.0f} s wall ({share:.0%}), {c:.0f} s CPU ({c_share:.0%})"
                                            for stage, t, share, c, c_share in rows_of))
+        if r["per_run"]:
+            print("    compute jobs' CPU by model (read, predict, write; in the workers): " + "; ".join(
+                f"{model} {cpu:.1f} s over {runs} runs = {cpu / runs:.3f} s a run"
+                for model, (runs, cpu) in sorted(r["per_run"].items())))
         for w in dict.fromkeys(r["warnings"]):        # each once, in order
             print(f"    the night's {w}")
         if r["exit"] not in (0, 3, 4):
