@@ -243,7 +243,7 @@ def newton_kernel(g, first, normal_x, normal_y, normal_z, offset, chi_offset, si
     U (n,) at the solution.
     """
     n, k = start.shape[0], free.size
-    pose_out = start.copy()
+    pose_out = np.empty((n, 4))
     residual_out = np.zeros((n, k))
     iterations = np.zeros(n, dtype=np.int64)
     converged = np.zeros(n, dtype=np.bool_)
@@ -258,11 +258,13 @@ def newton_kernel(g, first, normal_x, normal_y, normal_z, offset, chi_offset, si
     t_forces, t_drive = np.zeros(n_flanks), np.zeros(1)
     pose, trial_pose = np.empty(4), np.empty(4)
     step, regular, pivots = np.empty(k), np.empty((k, k)), np.empty(k, dtype=F_INT_nptype)
-    limit = tolerance * residual_scale
+    limit = np.empty(k)
+    for a in range(k):
+        limit[a] = tolerance * residual_scale[a]
     for p in range(n):
         lo, hi = first[p], first[p + 1]
-        pose[:] = start[p]
-        trial_pose[:] = start[p]
+        for c in range(4):
+            pose[c] = trial_pose[c] = start[p, c]
         count, halving, done = 0, -1, False           # halving -1: the start's own evaluation
         slope = size = factor = 0.0
         search = False
@@ -284,12 +286,7 @@ def newton_kernel(g, first, normal_x, normal_y, normal_z, offset, chi_offset, si
                     factor = _trial_into(trial_pose, pose, step, free, halving)
                     continue
                 count += 1
-            pose[:] = trial_pose
-            r[:] = tr
-            jac[:] = tj
-            energy[:] = te
-            forces[:] = t_forces
-            drive[:] = t_drive
+            _accept(pose, r, jac, energy, forces, drive, trial_pose, tr, tj, te, t_forces, t_drive)
             done = True
             for a in range(k):
                 done = done and abs(r[0, a]) < limit[a]
@@ -299,11 +296,14 @@ def newton_kernel(g, first, normal_x, normal_y, normal_z, offset, chi_offset, si
             search = count >= search_from
             halving = 0
             factor = _trial_into(trial_pose, pose, step, free, halving)
-        pose_out[p] = pose
-        residual_out[p] = r[0]
+        for c in range(4):
+            pose_out[p, c] = pose[c]
+        for a in range(k):
+            residual_out[p, a] = r[0, a]
+        for f in range(n_flanks):
+            forces_out[p, f] = forces[f]
         iterations[p] = count
         converged[p] = done
-        forces_out[p] = forces
         drive_out[p] = drive[0]
         energy_out[p] = energy[0]
     return pose_out, residual_out, iterations, converged, forces_out, drive_out, energy_out
@@ -315,11 +315,15 @@ def _position_into(g, bounds, edges, grad, lo, hi, normal_x, normal_y, normal_z,
                    residual, jacobian, energy, forces, drive):
     """The balance, potential, flank forces and drive sum of one position at ``pose`` (4,), from
     its flanks lo:hi, into the (cleared) arrays of one row."""
-    residual[:] = 0.0
-    jacobian[:] = 0.0
-    energy[:] = 0.0
-    forces[:] = 0.0
-    drive[:] = 0.0
+    # Element by element, here and in _accept: numba compiles an array-slice assignment per array
+    # type, seconds of a cold start for nothing the loops do not do.
+    for a in range(residual.shape[1]):
+        residual[0, a] = 0.0
+        for c in range(residual.shape[1]):
+            jacobian[0, a, c] = 0.0
+    for f in range(forces.size):
+        forces[f] = 0.0
+    energy[0] = drive[0] = 0.0
     for i in range(lo, hi):
         _flank_into(g, bounds, edges, grad, normal_x[i], normal_y[i], normal_z[i], offset[i], chi_offset[i],
                     side[i], stiffness[i], pose[0], pose[1], pose[2], pose[3], free, exponent, xi, wi, residual,
@@ -343,7 +347,8 @@ def _capped_step_into(step, r, jac, regular, pivots, step_cap, residual_scale):
         for c in range(k):
             regular[c, a] = jac[0, a, c] + (floor if a == c else 0.0)         # LAPACK's column order
     if _xgesv(_DOUBLE, k, 1, regular.ctypes, k, pivots.ctypes, step.ctypes, k) != 0:
-        step[:] = np.nan                   # singular or not finite: the position does not converge
+        for a in range(k):
+            step[a] = np.nan               # singular or not finite: the position does not converge
     worst = 1.0                            # the cap: no |step| beyond step_cap
     for a in range(k):
         worst = max(worst, abs(step[a]) / step_cap[a])
@@ -360,7 +365,23 @@ def _capped_step_into(step, r, jac, regular, pivots, step_cap, residual_scale):
 def _trial_into(trial_pose, pose, step, free, halving):
     """The pose ``step`` · 0.5^halving from ``pose`` in the free coordinates; returns that factor."""
     factor = 0.5 ** halving
-    trial_pose[:] = pose
+    for c in range(4):
+        trial_pose[c] = pose[c]
     for a in range(free.size):
         trial_pose[free[a]] = pose[free[a]] + step[a] * factor
     return factor
+
+
+@_jit
+def _accept(pose, r, jac, energy, forces, drive, trial_pose, tr, tj, te, t_forces, t_drive):
+    """The trial's pose and state become the iterate's (one row each, as _position_into fills them)."""
+    for c in range(4):
+        pose[c] = trial_pose[c]
+    for a in range(r.shape[1]):
+        r[0, a] = tr[0, a]
+        for c in range(r.shape[1]):
+            jac[0, a, c] = tj[0, a, c]
+    for f in range(forces.size):
+        forces[f] = t_forces[f]
+    energy[0] = te[0]
+    drive[0] = t_drive[0]
