@@ -19,6 +19,10 @@ gradient promises (Armijo) or the residual halves; after 12 halvings the last is
 taken. That stops the cycling on production racks (tests/physics/test_multibody.py);
 it is not a proof of convergence (the two escape clauses can let a step rise), and
 what does not converge in max_iterations is reported so, NaN in the channels.
+
+The multibody model's default runs this same iteration compiled, position by position
+(kernel.newton_kernel, which reads ARMIJO, HALVINGS and SEARCH_FROM from here at each call);
+this module is its definition and the path of MultibodyModel(kernel="balances" or "numpy").
 """
 
 from __future__ import annotations
