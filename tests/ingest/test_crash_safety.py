@@ -42,7 +42,10 @@ KILLS = 4
 @pytest.fixture(scope="module")
 def plant(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("plant")
-    generate_plant(out, n_sets=48, seed=SEED)   # 3+ batches of 16 left for 4 kills
+    # 96 gear sets (about 260 files): with a worker taking 16 files a task and the inbox hashed as the
+    # readers ask, a process gets through 48 gear sets' files so fast that two of four kills once
+    # came after it had finished (seed 9736298); here the four kills end in the first half.
+    generate_plant(out, n_sets=96, seed=SEED)
     return out / "inbox"
 
 
@@ -63,8 +66,8 @@ def test_sigkill_at_random_points_then_rerun_equals_uninterrupted(plant, tmp_pat
     for _ in range(KILLS):
         # Kill once a random number of further files has gone through, plus a random instant,
         # so that the kill lands inside the work (a read, a transaction, a move) and not after it.
-        # At most a tenth of the plant's files a kill: four kills end before the last two batches.
-        target = len(files_in(data / "archive")) + rng.randint(1, max(1, len(originals) // 10))
+        # At most a sixteenth of the plant's files a kill: the four end in its first half or so.
+        target = len(files_in(data / "archive")) + rng.randint(1, max(1, len(originals) // 16))
         proc = subprocess.Popen(ingest_command(inbox, data, crash_url), stdout=subprocess.DEVNULL,
                                 stderr=subprocess.DEVNULL)
         deadline = time.monotonic() + 60
