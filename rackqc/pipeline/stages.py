@@ -58,17 +58,17 @@ def run_nightly(inbox: Path, data: Path | None, db: str | None,
                 on_summary: Callable[[object], None] = lambda summary: None, model: str | None = None,
                 settle_s: float | None = None, diagnose: bool = True) -> int:
     """Ingest (files unmodified for ``settle_s`` seconds, default the configuration's), compute
-    (``model``: default :data:`NIGHTLY_MODEL`, both models; "analytical" skips the multibody one;
-    on the Dask cluster ``dask`` if given), quality, diagnose (``diagnose=False`` leaves it for a
-    later night or ``rackqc diagnose``), each stage's summary handed to ``on_summary`` when it ends;
-    exit 3 if any file was quarantined, else 4 if any prediction failed."""
+    (``model``: default :data:`NIGHTLY_MODEL`, both models; "analytical" skips the multibody one),
+    quality, diagnose (``diagnose=False`` leaves it for a later night or ``rackqc diagnose``), each
+    stage's summary handed to ``on_summary`` when it ends; compute and diagnose run on the Dask
+    cluster ``dask`` if given. Exit 3 if any file was quarantined, else 4 if any prediction failed."""
     summary = run_ingest(inbox, data, db, progress, settle_s=settle_s)
     on_summary(summary)
     computed = run_compute(data, db, model or NIGHTLY_MODEL, progress=progress, dask=dask)
     on_summary(computed)
     on_summary(run_quality(data, db, progress=progress))
     if diagnose:
-        on_summary(run_diagnose_stage(data, db, progress=progress))
+        on_summary(run_diagnose_stage(data, db, progress=progress, dask=dask))
     return summary.exit_code or computed.exit_code
 
 
@@ -131,9 +131,11 @@ def run_quality(data: Path | None, db: str | None, serials: list[str] | None = N
 
 
 def run_diagnose_stage(data: Path | None, db: str | None, serials: list[str] | None = None,
-                       workers: int | None = None, progress: Callable[[], Progress] | None = None):
+                       workers: int | None = None, progress: Callable[[], Progress] | None = None,
+                       dask: str | None = None):
     """Diagnose every gear set whose stored baselines changed and store the reports
-    (rackqc.pipeline.diagnose.run); runs after compute, whose stored predictions it reads.
+    (rackqc.pipeline.diagnose.run), in ``workers`` processes or on the Dask cluster ``dask``;
+    runs after compute, whose stored predictions it reads.
     Each gear set's diagnoses commit together: a storage fault leaves the earlier ones whole."""
     # Imported only here: the diagnosis library costs 2-3 s to import, which ingest alone never needs.
     from rackqc.pipeline.diagnose.run import diagnose_stage
@@ -146,7 +148,7 @@ def run_diagnose_stage(data: Path | None, db: str | None, serials: list[str] | N
                 summary = diagnose_stage(engine, series, serials, workers,
                                          on_plan=lambda n: bar.update(task, total=n),
                                          on_gear_set=lambda serial: bar.advance(task),
-                                         cmm_uncertainty=settings.cmm_uncertainty_table)
+                                         cmm_uncertainty=settings.cmm_uncertainty_table, dask=dask)
         finally:
             engine.dispose()
     return summary

@@ -7,16 +7,21 @@ task stream shows the gear sets really ran on both workers, not in this process.
 from __future__ import annotations
 
 import json
+import shutil
 import socket
 from pathlib import Path
 
 import pandas as pd
 import pytest
 from distributed import Client, LocalCluster, get_task_stream
+from sqlalchemy import select, update
 from typer.testing import CliRunner
 
 from rackqc.cli import app
+from rackqc.db import models
+from rackqc.db.engine import make_engine, session_factory
 from rackqc.pipeline import parallel
+from rackqc.pipeline.stages import run_diagnose_stage
 from rackqc.read.explain import diagnose_all, model_errors, open_read_only, population_summary
 from rackqc.sample_data.plant import generate_plant
 
@@ -91,9 +96,15 @@ def hidden_plant(tmp_path_factory) -> Path:
     return out
 
 
-def test_diagnose_all_on_dask_is_the_population_of_the_process_pool(hidden_plant, tmp_path, cluster):
+@pytest.fixture
+def hidden_inbox(hidden_plant, tmp_path) -> Path:
+    """A copy of the plant's inbox for one test: ingest moves the files it stored out of the inbox."""
+    return Path(shutil.copytree(hidden_plant / "inbox", tmp_path / "inbox"))
+
+
+def test_diagnose_all_on_dask_is_the_population_of_the_process_pool(hidden_inbox, tmp_path, cluster):
     store = Store(tmp_path / "data", f"sqlite:///{tmp_path / 'rackqc.sqlite'}")
-    store.ingest(hidden_plant / "inbox")
+    store.ingest(hidden_inbox)
     read_only = open_read_only(store.data, store.db)
 
     here = diagnose_all(read_only, workers=1)
@@ -112,6 +123,40 @@ def test_diagnose_all_on_dask_is_the_population_of_the_process_pool(hidden_plant
     local = invoke(*args, "--dask", "local", "--workers", "2")
     assert local.exit_code == 0, local.output
     assert as_json(json.loads(local.stdout)) == as_json({**population_summary(pool[0], "station"), "skipped": 0})
+
+
+def stored_diagnoses(store: Store) -> list[tuple]:
+    """Every stored diagnosis: gear set, baseline, run, status and the report as JSON text."""
+    D = models.Diagnosis
+    engine = make_engine(store.db)
+    try:
+        with engine.connect() as conn:
+            rows = conn.execute(select(D.gear_set_serial, D.model_version_id, D.bench_run_id, D.status, D.report)
+                                .order_by(D.gear_set_serial, D.model_version_id)).all()
+    finally:
+        engine.dispose()
+    return [(*row[:4], as_json(row[4])) for row in rows]
+
+
+def test_the_nightly_diagnosis_stage_on_dask_stores_what_the_process_pool_stores(hidden_inbox, tmp_path, cluster):
+    store = Store(tmp_path / "data", f"sqlite:///{tmp_path / 'rackqc.sqlite'}")
+    store.ingest(hidden_inbox)
+    store.compute("analytical")
+    pool = run_diagnose_stage(store.data, store.db, workers=2)
+    pool_rows = stored_diagnoses(store)
+    engine = make_engine(store.db)
+    with session_factory(engine).begin() as session:      # every input "changed": all are diagnosed again
+        session.execute(update(models.Diagnosis).values(input_hash="stale"))
+    engine.dispose()
+
+    with get_task_stream(cluster) as stream:
+        on_dask = run_diagnose_stage(store.data, store.db, dask=address(cluster))
+
+    assert ran_on(stream.data, "diagnose_on_worker").keys() == set(cluster.scheduler_info()["workers"])
+    assert pool.gear_sets == on_dask.gear_sets == 6 and not on_dask.errors
+    assert len(pool_rows) == 6 and {row[3] for row in pool_rows} == {"ok"}
+    assert stored_diagnoses(store) == pool_rows
+    assert any(HIDDEN[0] in row[4] for row in pool_rows), "the hidden runout is in the reports"
 
 
 def as_json(data) -> str:

@@ -112,9 +112,10 @@ class GearSetTask:
 def diagnose_stage(engine: Engine, series: SeriesStore, serials: Sequence[str] | None = None,
                    workers: int | None = None, on_plan: Callable[[int], None] | None = None,
                    on_gear_set: Callable[[str], None] | None = None,
-                   cmm_uncertainty: dict | None = None) -> DiagnoseSummary:
+                   cmm_uncertainty: dict | None = None, dask: str | None = None) -> DiagnoseSummary:
     """Diagnose every gear set (of ``serials``, or all) whose baseline inputs changed, and store it.
-    ``cmm_uncertainty``: the ``[cmm_uncertainty]`` table of the configuration (per CMM machine)."""
+    ``cmm_uncertainty``: the ``[cmm_uncertainty]`` table of the configuration (per CMM machine);
+    ``dask``: a Dask scheduler's address or "local" to diagnose on (raises ClusterUnavailable)."""
     summary = DiagnoseSummary()
     with engine.connect() as conn:
         tasks, stale = plan(conn, serials, summary, cmm_uncertainty or {})
@@ -124,8 +125,8 @@ def diagnose_stage(engine: Engine, series: SeriesStore, serials: Sequence[str] |
         summary.removed = len(stale)
     if on_plan:
         on_plan(len(tasks))
-    workers = worker_count(workers, len(tasks), POOL_FROM, None)
-    for serial, rows in _results(tasks, engine, series, workers):
+    workers = worker_count(workers, len(tasks), POOL_FROM, dask)
+    for serial, rows in _results(tasks, engine, series, workers, dask):
         _write(engine, serial, rows)
         summary.gear_sets += 1
         for row, _effects in rows:
@@ -312,17 +313,17 @@ def _rack(conn: Connection, report_id: int | None, product: Product) -> RackGeom
 
 # --- where the gear sets are diagnosed, and the one writer -------------------------------------
 
-def _results(tasks: list[GearSetTask], engine: Engine, series: SeriesStore, workers: int
+def _results(tasks: list[GearSetTask], engine: Engine, series: SeriesStore, workers: int, dask: str | None
              ) -> Iterator[tuple[str, list]]:
     if not tasks:
         return
-    if workers <= 1 or len(tasks) <= 1:
+    if dask is None and (workers <= 1 or len(tasks) <= 1):
         with engine.connect() as conn:
             for task in tasks:
                 yield diagnose_gear_set(task, conn, series)
         return
     store = (engine.url.render_as_string(hide_password=False), str(series.root))
-    with executor(min(workers, len(tasks)), None, preload=["rackqc.pipeline.diagnose.run"]) as pool:
+    with executor(min(workers, len(tasks)), dask, preload=["rackqc.pipeline.diagnose.run"]) as pool:
         yield from pool.unordered(diagnose_on_worker, tasks, store)
 
 
