@@ -179,10 +179,9 @@ def gain_power_rows(sets: int, seed0: int) -> list[str]:
     POWER_SIGMAS × σ of the roll's gain, that σ read off the gain term fitted alone on each clean gear
     set (dilution corrected, as the diagnosis fits it); "found": a constant-gain model-form finding
     on either channel and no catalogue effect concluded."""
-    from rackqc.pipeline.diagnose.cmm import expected_space_sigma, prediction_space_values
     from rackqc.pipeline.diagnose.diagnosis import prepare
     from rackqc.pipeline.diagnose.fit import fit_model
-    from rackqc.pipeline.diagnose.model_form import gain_dilution
+    from rackqc.pipeline.diagnose.model_form import rack_gain_dilution
 
     seed = zlib.crc32(f"{seed0}:power:gain".encode())
     found = {k: 0 for k in POWER_SIGMAS}
@@ -190,7 +189,7 @@ def gain_power_rows(sets: int, seed0: int) -> list[str]:
     with tempfile.TemporaryDirectory() as tmp:
         generate_plant(tmp, sets, seed)
         for c in _proof().read_cases(Path(tmp), seed):
-            dilution = gain_dilution(prediction_space_values(c.product, c.rack), expected_space_sigma(c.product, c.rack))
+            dilution = rack_gain_dilution(c.product, c.rack)
             problem = prepare(c.run, c.product, c.rack, c.prediction(), [], model_form=True, dilution=dilution)
             sigma = fit_model(problem, ["model_form:gain:roll"]).fits["model_form:gain:roll"].stderr["g"]
             if not np.isfinite(sigma):

@@ -12,10 +12,9 @@ import numpy as np
 import pytest
 
 from rackqc.pipeline.diagnose import diagnose
-from rackqc.pipeline.diagnose.cmm import expected_space_sigma, prediction_space_values
 from rackqc.pipeline.diagnose.diagnosis import prepare
 from rackqc.pipeline.diagnose.fit import fit_model
-from rackqc.pipeline.diagnose.model_form import gain_dilution
+from rackqc.pipeline.diagnose.model_form import rack_gain_dilution
 from rackqc.sample_data.plant import generate_plant
 
 from diagnose.rates import with_gain   # tests/diagnose/rates.py: the gain rows' generator
@@ -48,8 +47,7 @@ def test_the_constant_gain_reads_zero_on_clean_gear_sets(clean_cases):
     read −0.96 σ on the yoke: the prediction's own CMM error diluted it)."""
     z = []
     for case in clean_cases:
-        dilution = gain_dilution(prediction_space_values(case.product, case.rack),
-                                 expected_space_sigma(case.product, case.rack))
+        dilution = rack_gain_dilution(case.product, case.rack)
         problem = prepare(case.run, case.product, case.rack, case.prediction(), [], model_form=True,
                           dilution=dilution)
         for short in CHANNELS.values():

@@ -24,7 +24,7 @@ from rackqc.effects.pinion_locked import PinionLockedEffect
 from rackqc.physics.geometry import RackGeometry
 from rackqc.physics.prediction import Prediction
 from rackqc.pipeline.diagnose.candidates import EffectSpec, resolve_effects
-from rackqc.pipeline.diagnose.cmm import expected_space_sigma, prediction_space_values
+from rackqc.pipeline.diagnose.cmm import expected_space_sigma
 from rackqc.pipeline.diagnose.coloured import ColouredNoise, estimate_coloured
 from rackqc.pipeline.diagnose.consistency import (
     BLOCK_PITCHES,
@@ -39,7 +39,7 @@ from rackqc.pipeline.diagnose.floor import Floor, refine_floor
 from rackqc.pipeline.diagnose.model_form import CHANNELS as MODEL_FORM_CHANNELS
 from rackqc.pipeline.diagnose.model_form import (
     describe,
-    gain_dilution,
+    rack_gain_dilution,
     is_model_form,
     model_form_terms,
     profiled_gains,
@@ -178,8 +178,7 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
               cmm_uncertainty: Mapping[str, float] | None,
               other: tuple[str, Mapping[str, np.ndarray]] | None = None) -> Diagnosis:
     expected = expected_space_sigma(product, rack, cmm_uncertainty)
-    # The constant gain's regression dilution: of the rack and the CMM alone, so the same in both frames.
-    dilution = gain_dilution(prediction_space_values(product, rack), expected)
+    dilution = rack_gain_dilution(product, rack, expected)
     problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True, other=other,
                       dilution=dilution)
     selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
@@ -241,7 +240,7 @@ def prepare(run_data: RunData, product: Product, rack: RackGeometry,
     (with ``model_form``, also the generic terms of :mod:`~rackqc.pipeline.diagnose.model_form`;
     ``other``: (model name, its prediction) for the difference of the two as such a term;
     ``dilution``: per channel λ of the constant gain's correction of regression dilution,
-    :func:`~rackqc.pipeline.diagnose.model_form.gain_dilution`; none: uncorrected)."""
+    :func:`~rackqc.pipeline.diagnose.model_form.rack_gain_dilution`; none: uncorrected)."""
     predicted = _channels(baseline_prediction)
     ctx = EffectContext(run_data.kinematics, product, rack, predicted)
     candidates = resolve_effects(effects, product, plugins)

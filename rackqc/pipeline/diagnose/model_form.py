@@ -47,7 +47,10 @@ from typing import Mapping
 import numpy as np
 
 from rackqc.domain.channels import channel as channel_of
+from rackqc.domain.product import Product
 from rackqc.effects.base import Effect, EffectContext, Parameter
+from rackqc.physics.geometry import RackGeometry
+from rackqc.pipeline.diagnose.cmm import expected_space_sigma, prediction_space_values
 
 #: Channels model-form terms are built for: those the CMM report reaches through the model.
 CHANNELS = ("yoke_position", "rack_roll")
@@ -115,6 +118,16 @@ def gain_dilution(space_values: Mapping[str, np.ndarray], space_sigma: Mapping[s
         ok = np.isfinite(sigma) and np.isfinite(spread) and spread > 0
         out[channel] = float(np.clip(sigma * sigma / spread, 0.0, MAX_DILUTION)) if ok else 0.0
     return out
+
+
+def rack_gain_dilution(product: Product, rack: RackGeometry,
+                       space_sigma: Mapping[str, float] | None = None) -> dict[str, float]:
+    """:func:`gain_dilution` of this rack's prediction: its per-space values, and the σ_s per space
+    ``space_sigma`` (default: what the CMM's default uncertainty explains). Of the rack and the CMM
+    alone, so the same in the CMM's and the bench's position frames."""
+    if space_sigma is None:
+        space_sigma = expected_space_sigma(product, rack)
+    return gain_dilution(prediction_space_values(product, rack), space_sigma)
 
 
 def _regressors(kind: str, ctx: EffectContext, b: np.ndarray) -> np.ndarray:
