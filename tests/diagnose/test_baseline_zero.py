@@ -10,7 +10,7 @@ with a gain that changes along the stroke, fitted by that effect written as a pl
 from __future__ import annotations
 
 import json
-import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -27,25 +27,8 @@ from rackqc.sample_data.plant import generate_plant
 from dashboard_store import ingest_copy
 
 N_SETS = 3
-PLUGIN = textwrap.dedent('''
-    """The roll follows the prediction with a gain varying along the stroke."""
-    import numpy as np
-
-    from rackqc.effects.base import Effect, Parameter
-
-
-    class RollGain(Effect):
-        name = "roll_gain_along_stroke"
-        physics = "the roll follows the predicted roll with a gain varying along the stroke"
-        channels = ("rack_roll",)
-        parameters = (Parameter("g0", "1", 0.0, -1.0, 1.0, amplitude=True, doc="gain at mid stroke"),
-                      Parameter("g1", "1", 0.0, -1.0, 1.0, amplitude=True, doc="gain per half stroke"))
-
-        def contribution(self, ctx, params):
-            s = np.asarray(ctx.kinematics.rack_position_mm, float)
-            s = s / np.nanmax(np.abs(s))
-            return {"rack_roll": (params["g0"] + params["g1"] * s) * np.asarray(ctx.baseline["rack_roll"], float)}
-''')
+#: The outside effect written as a plug-in, as an engineer would (19 lines; tests/data/plugins).
+PLUGIN = (Path(__file__).parents[1] / "data" / "plugins" / "roll_gain_along_stroke.py").read_text(encoding="utf-8")
 
 
 @pytest.fixture(scope="module")
@@ -82,10 +65,11 @@ def test_the_baseline_effects_see_is_the_models_own_prediction(gain_store):
 # in ten, docs/diagnosis.md "Coloured noise told from white") weighs this slow term down, and one
 # gear set of 30 (session seed 31: ΔBIC −64.8, −3.5 weighed) left it unconcluded; that may happen
 # to one gear set of a plant's three, for that reason and no other.
-# Still xfail: two fresh seeds of the session's last hour failed it another way, the plug-in left
-# unconcluded without the coloured-noise note (seed 4087896215, GS26-00003), and a residual 1.16×
-# what the true gain leaves (seed 2387734689). Issue 13 stays open on it; XPASS when a plant passes.
-@pytest.mark.xfail(strict=False, reason="issue 13: the gain plug-in is left unconcluded on some fresh plants")
+# Two further ways it failed on fresh plants, both fixed: the generic gain along the stroke took the
+# finding from this plug-in, which ΔBIC charged for its unused constant part g0 (plant seed 4087896215,
+# GS26-00003; now diagnosis.physics_first), and the test graded the run it diagnosed, a gear set's
+# latest, against its first attempt's truth (plant seed 88, GS26-00002). 32 fresh plants of 3 gear
+# sets passed after (docs/diagnosis.md, "Model form").
 def test_a_gain_plugin_fits_the_gain_and_leaves_the_floor(gain_store):
     """With the file's zero multiplied too, g1 × offset leaves a ramp of ~0.004° p-p on the roll."""
     store, truth, plugin, seed = gain_store
@@ -101,7 +85,8 @@ def test_a_gain_plugin_fits_the_gain_and_leaves_the_floor(gain_store):
             continue
         assert report["missing"] == ["roll_gain_along_stroke"], f"{label}: {json.dumps(report['missing'])}"
         # The full report (the --json contract has no stderr): the gain within 4 of its standard errors.
-        true = next(r for r in gs["runs"] if r["test"] == "rack_drive" and r["attempt"] == 1)
+        # The run diagnosed is the gear set's latest rack-drive run: a re-test has its own gain and noise.
+        true = max((r for r in gs["runs"] if r["test"] == "rack_drive"), key=lambda r: r["attempt"])
         g1 = true["effects"]["roll_gain_along_stroke"]["g1"]
         assert abs(fit["params"]["g1"] - g1) <= 4 * fit["stderr"]["g1"], f"{label}: {fit['params']} vs {g1}"
         roll = full["channels"]["roll"]

@@ -7,9 +7,14 @@ rates over many gear sets are docs/diagnosis.md's table (tests/diagnose/rates.py
 
 from __future__ import annotations
 
+import math
+from pathlib import Path
+
 import pytest
 
 from rackqc.pipeline.diagnose import diagnose
+from rackqc.pipeline.diagnose.diagnosis import MODEL_FORM_HANDICAP, is_plugin, physics_first, prepare
+from rackqc.pipeline.diagnose.selection import Candidate
 from rackqc.sample_data.hidden import OUTSIDE_CHANNEL
 from rackqc.sample_data.plant import generate_plant
 
@@ -110,3 +115,32 @@ def test_a_shift_one_channel_refuses_is_that_channels_form_and_no_second_pass(tm
         d = diagnose(case.run, case.product, case.rack, case.prediction())
         assert len(moves) == 1, f"{case.label()}: a frame shift not re-registered"
         assert not [u for u in d.unexplained if "frame_contradicted_by" in u.detail], case.label()
+
+
+def test_a_plugin_as_good_as_a_model_form_term_goes_first_whatever_its_parameters(tmp_path, read_plant, seed_for):
+    """diagnosis.physics_first: the χ² gains of plant seed 4087896215's GS26-00003, where the plug-in
+    (2 parameters, ΔBIC −207.0) and the gain along the stroke (1 parameter, −217.0) explained the
+    roll alike and the generic term took the finding. A built-in effect with the same numbers still
+    yields to the model-form term: the catalogue keeps the ΔBIC comparison."""
+    source = Path(__file__).parents[1] / "data" / "plugins" / "roll_gain_along_stroke.py"   # g0 and g1
+    seed = seed_for("physics first")
+    generate_plant(tmp_path / "plant", 1, seed)
+    case = read_plant(tmp_path / "plant", seed)[0]
+    problem = prepare(case.run, case.product, case.rack, case.prediction(), None, [source], model_form=True)
+    assert is_plugin(problem, "roll_gain_along_stroke") and not is_plugin(problem, "rack_bow")
+    assert not is_plugin(problem, "model_form:gain_along_stroke:roll")
+
+    def candidate(name: str, criterion: float, k: int) -> Candidate:
+        return Candidate(name, problem.channels_of(name), criterion, 0.5, {}, {}, {}, True, k=k)
+
+    roll = problem.channels_of("model_form:gain_along_stroke:roll")
+    ln_n = math.log(problem.samples(roll))
+    generic = candidate("model_form:gain_along_stroke:roll", -217.0, 1)
+    mine = candidate("roll_gain_along_stroke", -207.0, 2)
+    assert [c.name for c in physics_first(problem)([generic, mine])] == [mine.name, generic.name]
+    # The rule is the χ² gain within the handicap: a plug-in explaining clearly less waits.
+    weaker = candidate("roll_gain_along_stroke", -217.0 + ln_n + MODEL_FORM_HANDICAP + 1.0, 2)
+    assert [c.name for c in physics_first(problem)([generic, weaker])] == [generic.name, weaker.name]
+    # The same numbers for a built-in effect: ΔBIC −207.0 against −217.0 + 10, the model form first.
+    builtin = candidate("rack_bow", -207.0 + 0.1, 2)
+    assert physics_first(problem)([generic, builtin])[0].name == generic.name

@@ -20,6 +20,7 @@ from rackqc.domain.channels import SHORT_NAMES, channel
 from rackqc.domain.kinematics import Kinematics, mesh_phase
 from rackqc.domain.product import Product
 from rackqc.effects.base import EffectContext
+from rackqc.effects.builtin import BUILTIN_EFFECTS
 from rackqc.effects.pinion_locked import PinionLockedEffect
 from rackqc.physics.geometry import RackGeometry
 from rackqc.physics.prediction import Prediction
@@ -181,7 +182,7 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     dilution = rack_gain_dilution(product, rack, expected)
     problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True, other=other,
                       dilution=dilution)
-    selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
+    selection = forward_select(problem, threshold=threshold, order=physics_first(problem))
     shift = frame_shift(selection)
     # A frame shift moves every channel the CMM reaches by the same δ; when another channel's own δ
     # excludes it, the shift is one channel's model form (the multibody roll's), and moving the run's
@@ -198,7 +199,7 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
         run_data = moved
         problem = prepare(run_data, product, rack, baseline_prediction, effects, plugins, model_form=True, other=other,
                           dilution=dilution)
-        selection = forward_select(problem, threshold=threshold, handicap=model_form_handicap)
+        selection = forward_select(problem, threshold=threshold, order=physics_first(problem))
     selection = profiled_gains(problem, selection, threshold)
     # A pinion-locked term that differs between revolutions is told so first: that names what is wrong
     # with it (the size changes along the rack), where the out-of-sample check only says it fails.
@@ -309,13 +310,44 @@ def _report_order(s: Structure) -> tuple:
     return s.domain == "space_scatter", -s.fraction_of_residual
 
 
-#: A model-form term yields to a physical effect unless its ΔBIC is better by this much: a plug-in
-#: that writes the same shape down as physics (a gain with its own constant part) is the answer.
+#: The catalogue's effect classes (a per-tooth effect's instance is of a subclass built for its pinion).
+BUILTIN_CLASSES = tuple(BUILTIN_EFFECTS.values())
+#: A model-form term yields to a physical effect unless its ΔBIC is better by this much, and to a
+#: plug-in unless it explains more χ² by this much (:func:`physics_first`).
 MODEL_FORM_HANDICAP = 10.0
 
 
-def model_form_handicap(name: str) -> float:
-    return MODEL_FORM_HANDICAP if is_model_form(name) else 0.0
+def physics_first(problem: Problem) -> Callable[[list[Candidate]], list[Candidate]]:
+    """The order a step's passing candidates are tried in (``forward_select``'s ``order``).
+
+    By ΔBIC, a model-form term's handicapped by :data:`MODEL_FORM_HANDICAP`. And when a model-form
+    term comes first, a plug-in on one of its channels whose χ² gain is within the handicap of the
+    term's goes before it, whatever its number of parameters: a plug-in that writes the same shape
+    down as physics (a gain with its own constant part, which the bench does not use) is the answer
+    the engineer wrote it for, and its unused parameter's ln n of ΔBIC (8.7 at 6,000 samples) must not
+    hand the finding to the generic term. The built-in effects keep the ΔBIC: the catalogue is what
+    a slightly wrong baseline must not be blamed on (docs/diagnosis.md, "Model form").
+    """
+    def chi2_gain(c: Candidate) -> float:
+        return c.k * math.log(max(problem.samples(c.channels), 2)) - c.criterion
+
+    def order(passing: list[Candidate]) -> list[Candidate]:
+        ranked = sorted(passing, key=lambda c: c.criterion + (MODEL_FORM_HANDICAP if is_model_form(c.name) else 0.0))
+        if ranked and is_model_form(ranked[0].name):
+            first = ranked[0]
+            rivals = [c for c in ranked if is_plugin(problem, c.name) and set(c.channels) & set(first.channels)
+                      and chi2_gain(c) >= chi2_gain(first) - MODEL_FORM_HANDICAP]
+            if rivals:
+                ranked.remove(rivals[0])
+                ranked.insert(0, rivals[0])
+        return ranked
+
+    return order
+
+
+def is_plugin(problem: Problem, name: str) -> bool:
+    """Whether the term is an effect of a plug-in: neither built in nor a model-form term."""
+    return not is_model_form(name) and not isinstance(problem.terms[name].effect, BUILTIN_CLASSES)
 
 
 def model_form_findings(problem: Problem, selection: Selection,

@@ -20,7 +20,8 @@ from collections.abc import Mapping
 #: tangent, and coloured noise is weighed under the slowest AR(1) noise the run allows (docs/diagnosis.md).
 #: diagnosis-5: coloured noise is seen only where its variogram fit halves a flat one's, and every term
 #: but the constant gain is weighed under it, the model-form ones too where it is clearly coloured.
-RULES_VERSION = "diagnosis-5"
+#: diagnosis-6: a model-form term yields to a plug-in that explains as much χ², whatever its parameters.
+RULES_VERSION = "diagnosis-6"
 #: The baseline model versions (no effects) whose predictions of a run compete with each other: each
 #: one's diagnosis gets the other's stored prediction of the same run as a model-form term.
 BASELINES = ("analytical", "multibody")

@@ -95,12 +95,13 @@ class Selection:
     candidates: tuple[Candidate, ...] = field(default_factory=tuple)
 
 
-def forward_select(problem: Problem, names: list[str] | None = None,
-                   threshold: float = DELTA_BIC_THRESHOLD, handicap: Callable[[str], float] | None = None) -> Selection:
+def forward_select(problem: Problem, names: list[str] | None = None, threshold: float = DELTA_BIC_THRESHOLD,
+                   order: Callable[[list[Candidate]], list[Candidate]] | None = None) -> Selection:
     """Forward selection of the candidate terms ``names`` (default: all terms of the problem).
 
-    handicap: name -> a number added to a passing candidate's ΔBIC when the best is chosen (not to
-    whether it passes): the model-form terms yield to a physical effect that explains as much.
+    order: the passing candidates of a step -> the order they are tried in (default: by ΔBIC, best
+    first); it decides which one joins, not whether one passes (the diagnosis' model-form terms
+    yield to a physical effect that explains as much, ``diagnosis.physics_first``).
     """
     remaining = list(problem.terms if names is None else names)
     base = current = fit_model(problem, [])
@@ -147,7 +148,7 @@ def forward_select(problem: Problem, names: list[str] | None = None,
         # selection, which left every other passing effect out (a runout at ΔBIC −10,000 on the
         # multibody baseline's residual behind a roll gain pinned at −1).
         joined = None
-        for best in sorted(passing, key=lambda c: c.criterion + (handicap(c.name) if handicap else 0.0)):
+        for best in (order(passing) if order else sorted(passing, key=lambda c: c.criterion)):
             names_now = selected + [best.name]
             # The screening fit is exact unless a selected term entered by its tangent.
             exact = trials[best.name] if all(f.tangent_of is None for f in fixed) and best.name not in by_tangent else \
