@@ -22,6 +22,7 @@ from rackqc.db import models
 from rackqc.db.engine import make_engine, session_factory
 from rackqc.pipeline import parallel
 from rackqc.pipeline.stages import run_diagnose_stage
+from rackqc.read import queries
 from rackqc.read.explain import diagnose_all, model_errors, open_read_only, population_summary
 from rackqc.sample_data.plant import generate_plant
 
@@ -125,17 +126,16 @@ def test_diagnose_all_on_dask_is_the_population_of_the_process_pool(hidden_inbox
     assert as_json(json.loads(local.stdout)) == as_json({**population_summary(pool[0], "station"), "skipped": 0})
 
 
-def stored_diagnoses(store: Store) -> list[tuple]:
-    """Every stored diagnosis: gear set, baseline, run, status and the report as JSON text."""
-    D = models.Diagnosis
-    engine = make_engine(store.db)
+def stored_diagnoses(store: Store) -> pd.DataFrame:
+    """Every gear set's stored diagnoses as the read side gives them (``queries.stored_diagnoses``),
+    the reports as JSON text."""
+    read_only = open_read_only(store.data, store.db)
     try:
-        with engine.connect() as conn:
-            rows = conn.execute(select(D.gear_set_serial, D.model_version_id, D.bench_run_id, D.status, D.report)
-                                .order_by(D.gear_set_serial, D.model_version_id)).all()
+        with read_only.connect() as conn:
+            frame = queries.stored_diagnoses(conn, store.scalars(select(models.GearSet.serial)))
     finally:
-        engine.dispose()
-    return [(*row[:4], as_json(row[4])) for row in rows]
+        read_only.engine.dispose()
+    return frame.assign(report=frame["report"].map(as_json))
 
 
 def test_the_nightly_diagnosis_stage_on_dask_stores_what_the_process_pool_stores(hidden_inbox, tmp_path, cluster):
@@ -154,9 +154,9 @@ def test_the_nightly_diagnosis_stage_on_dask_stores_what_the_process_pool_stores
 
     assert ran_on(stream.data, "diagnose_on_worker").keys() == set(cluster.scheduler_info()["workers"])
     assert pool.gear_sets == on_dask.gear_sets == 6 and not on_dask.errors
-    assert len(pool_rows) == 6 and {row[3] for row in pool_rows} == {"ok"}
-    assert stored_diagnoses(store) == pool_rows
-    assert any(HIDDEN[0] in row[4] for row in pool_rows), "the hidden runout is in the reports"
+    assert len(pool_rows) == 6 and set(pool_rows["status"]) == {"ok"}
+    pd.testing.assert_frame_equal(stored_diagnoses(store), pool_rows)
+    assert any(HIDDEN[0] in missing for missing in pool_rows["missing"]), "the hidden runout is concluded"
 
 
 def as_json(data) -> str:
