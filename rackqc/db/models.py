@@ -352,6 +352,12 @@ class Diagnosis(Base):
     roll_floor_deg: Mapped[float | None] = mapped_column(Float)
     force_rms_n: Mapped[float | None] = mapped_column(Float)
     force_floor_n: Mapped[float | None] = mapped_column(Float)
+    # The constant gain g the diagnosis fitted per channel (measured ≈ (1 + g) × prediction) and its
+    # standard error, concluded or not: the population's gain test reads them (docs/diagnosis.md).
+    yoke_gain: Mapped[float | None] = mapped_column(Float)
+    yoke_gain_stderr: Mapped[float | None] = mapped_column(Float)
+    roll_gain: Mapped[float | None] = mapped_column(Float)
+    roll_gain_stderr: Mapped[float | None] = mapped_column(Float)
     n_missing: Mapped[int] = mapped_column(Integer, default=0)          # effects concluded missing
     n_unexplained: Mapped[int] = mapped_column(Integer, default=0)      # structures no candidate explains
     unexplained: Mapped[list] = mapped_column(JSON)       # [{channel, domain, description, fraction_of_residual}]

@@ -8,7 +8,7 @@ feeds it a gear set from the store and shapes what comes back for the figures.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Sequence
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 import pandas as pd
@@ -24,6 +24,8 @@ from rackqc.pipeline.diagnose import (
 )
 from rackqc.pipeline.diagnose.diagnosis import prepare
 from rackqc.pipeline.diagnose.fit import fit_model, model_residuals
+from rackqc.pipeline.diagnose.model_form import term_name
+from rackqc.pipeline.diagnose.run import GAIN_COLUMNS
 from rackqc.pipeline.diagnose.rundata import stored_run_data
 from rackqc.pipeline.diagnose.selection import DELTA_BIC_THRESHOLD
 from rackqc.read.gearset import ANALYTICAL, MULTIBODY, WITH_EFFECTS, GearSetView, align, analytical, multibody
@@ -194,6 +196,23 @@ def population(reports: Sequence[dict], by: str) -> list[dict]:
     return list(diagnose_population(reports, by=by).groups)
 
 
+def warning_words(w: dict, group: dict, by: str) -> tuple[str, str]:
+    """A population warning in the plant's words, (headline, the numbers behind it): an effect concluded
+    in most gear sets of a group at one size (``probable_model_error``) or a gain of the baseline the
+    group's runs show together (``model_gain``; rackqc.pipeline.diagnose.population)."""
+    if w["kind"] == "model_gain":
+        head = (f"The {w['effect'].removeprefix('gain on the ')} of {by} {group['group']} follows the prediction "
+                "with a gain off 1")
+        rest = (f": over {w['n_sets']} gear sets whose runs alone show nothing there, the gains average "
+                f"{1 + w['gain_mean']:.3f} ± {w['gain_mean_stderr']:.3f} and scatter {w['rms_z']:.1f}× their "
+                "standard errors: probably the baseline model, too small to see in one run.")
+        return head, rest
+    rest = (f" ({100 * w['missing_share']:.0f} % of {group['n_sets']}) with parameters that do not vary like "
+            f"its physics (size spread {100 * w['size_cv']:.0f} % of its mean): probably a model error, "
+            "not the pinions.")
+    return f"{w['effect']} concluded in most gear sets of {by} {group['group']}", rest
+
+
 def effect_order(reports: Sequence[dict]) -> list[str]:
     """Effects concluded missing anywhere in the population, most often first."""
     counts: dict[str, int] = {}
@@ -285,6 +304,15 @@ def report_for(store, view: GearSetView, test: str = TEST) -> tuple[dict, Stored
 GROUP_COLUMNS = {"station": "station", "batch": "batch", "day": "tested_on", "pinion lot": "pinion_lot"}
 
 
+def stored_gains(row: Mapping) -> list[dict]:
+    """A stored diagnosis's constant gains (``diagnoses.<short>_gain``, ``_gain_stderr``) as the report's
+    candidates carry them, for the population's gain test; none where the row has none."""
+    return [{"effect": term_name("gain", short), "channels": [short], "params": {"g": row[gain]},
+             "stderr": {"g": row[stderr]}}
+            for short, (gain, stderr) in GAIN_COLUMNS.items()
+            if row.get(gain) is not None and row.get(stderr) is not None and not pd.isna(row[gain])]
+
+
 def stored_population(conn, filters, by: str | None, model: str = ANALYTICAL) -> list[dict]:
     """The population groups of :func:`diagnose_population` (shares, n, parameter spreads and the
     physics warnings) from the stored diagnoses ``filters`` select, grouped by ``by`` (a key of
@@ -305,6 +333,8 @@ def stored_population(conn, filters, by: str | None, model: str = ANALYTICAL) ->
         reports.append({"gear_set": row["gear_set_serial"], "missing": mine["effect"].tolist(),
                         "unexplained": list(row["unexplained"] or []),
                         "group": "(none)" if group is None else str(group),
-                        "candidates": [{"effect": e, "params": p, "units": u, "amplitude_params": amplitudes.get(e, [])}
-                                       for e, p, u in zip(mine["effect"], mine["params"], mine["units"])]})
+                        "candidates": [{"effect": e, "channels": c.split("+"), "params": p, "units": u,
+                                        "amplitude_params": amplitudes.get(e, [])}
+                                       for e, c, p, u in zip(mine["effect"], mine["channels"], mine["params"],
+                                                             mine["units"])] + stored_gains(row)})
     return list(diagnose_population(reports, by="group").groups)

@@ -821,21 +821,27 @@ def diagnosed_population(conn: Connection, filters: Filters, model_version: str 
     population's groups and its physics warnings without reading any report's JSON:
 
     - one row per gear set: ``gear_set_serial``, ``station``, ``tested_on``, ``batch``,
-      ``pinion_lot``, ``unexplained`` (the findings no candidate explains, [{channel, domain, ...}]);
-    - one row per effect concluded missing: ``gear_set_serial``, ``effect``, ``params``, ``units``.
+      ``pinion_lot``, ``unexplained`` (the findings no candidate explains, [{channel, domain, ...}]),
+      and the constant gain fitted per channel with its standard error (``yoke_gain``,
+      ``yoke_gain_stderr``, ``roll_gain``, ``roll_gain_stderr``; NULL: not stored);
+    - one row per effect concluded missing: ``gear_set_serial``, ``effect``, ``channels``
+      ("yoke+roll"), ``params``, ``units``.
 
     At most ``limit`` gear sets (a night is 2,000), newest serial first."""
     d, e = m.Diagnosis, m.DiagnosisEffect
     where = _diagnosis_where(filters, model_version)
+    columns = ["id", "gear_set_serial", "station", "tested_on", "batch", "pinion_lot", "unexplained",
+               "yoke_gain", "yoke_gain_stderr", "roll_gain", "roll_gain_stderr"]
     sets = pd.DataFrame([tuple(r) for r in conn.execute(
-        select(d.id, d.gear_set_serial, d.station, d.tested_on, d.batch, d.pinion_lot, d.unexplained)
+        select(*(getattr(d, c) for c in columns))
         .where(*where).order_by(d.gear_set_serial.desc()).limit(int(limit)))] if has_diagnoses(conn) else [],
-        columns=["id", "gear_set_serial", "station", "tested_on", "batch", "pinion_lot", "unexplained"])
+        columns=columns)
     found = pd.DataFrame([tuple(r) for r in conn.execute(
-        select(e.diagnosis_id, e.effect, e.params, e.units).where(e.diagnosis_id.in_(sets["id"].tolist())))]
-        if len(sets) else [], columns=["id", "effect", "params", "units"])
+        select(e.diagnosis_id, e.effect, e.channels, e.params, e.units)
+        .where(e.diagnosis_id.in_(sets["id"].tolist())))]
+        if len(sets) else [], columns=["id", "effect", "channels", "params", "units"])
     found = found.merge(sets[["id", "gear_set_serial"]], on="id")
-    return sets.drop(columns="id"), found[["gear_set_serial", "effect", "params", "units"]]
+    return sets.drop(columns="id"), found[["gear_set_serial", "effect", "channels", "params", "units"]]
 
 
 def missing_effects(conn: Connection, serials: Sequence[str], model_version: str = "analytical"

@@ -160,6 +160,14 @@ def test_the_stored_population_is_what_diagnosing_the_stored_reports_gives(night
         for mine, theirs in zip(got[station]["effects"], g["effects"]):
             assert mine["params"]["size"]["mean"] == pytest.approx(theirs["params"]["size"]["mean"], rel=1e-12)
         assert got[station]["unexplained"] == g["unexplained"]
+        # The population's gain test, from the diagnoses' gain columns alone.
+        assert got[station]["warnings"] == pytest.approx(g["warnings"], rel=1e-12)
+    gains = {serial: (g, se) for serial, g, se in _stored(
+        night, "SELECT d.gear_set_serial, d.roll_gain, d.roll_gain_stderr FROM diagnoses d JOIN model_versions v "
+               "ON v.id = d.model_version_id WHERE v.name = 'analytical' AND d.status = 'ok'")}
+    for serial, report in reports.items():
+        [roll] = [c for c in report["candidates"] if c["effect"] == "model_form:gain:roll"]
+        assert gains[serial] == (roll["params"]["g"], roll["stderr"]["g"])
 
 
 def test_missing_effects_per_serial_are_the_stored_reports(night):
@@ -213,3 +221,17 @@ def test_the_store_stamp_changes_when_a_stage_writes(plant_inbox, tmp_path):
             assert queries.store_stamp(conn) == judged   # nothing written, the same stamp
     finally:
         s.engine.dispose()
+
+
+def test_the_population_gain_warning_reads_in_plant_words():
+    """The Diagnose page's line for a group whose runs together show a gain (population.gain_warnings)."""
+    from rackqc.pipeline.diagnose import diagnose_population
+    from rackqc.read.diagnosis import warning_words
+
+    reports = [{"gear_set": f"S{i}", "missing": [], "unexplained": [], "meta": {"station": "EOL-2"},
+                "candidates": [{"effect": "model_form:gain:roll", "channels": ["roll"], "params": {"g": g},
+                                "stderr": {"g": 0.027}}]} for i, g in enumerate([0.08, -0.07, 0.09, -0.06, 0.07])]
+    [group] = diagnose_population(reports, by="station").groups
+    head, rest = warning_words(group["warnings"][0], group, "station")
+    assert head == "The roll of station EOL-2 follows the prediction with a gain off 1"
+    assert "over 5 gear sets whose runs alone show nothing there" in rest and "too small to see in one run" in rest

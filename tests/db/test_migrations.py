@@ -173,3 +173,20 @@ def test_0006_adds_the_pinion_lot_to_stored_gear_sets_and_back(engine):
         assert conn.execute(text("SELECT serial FROM gear_sets")).all() == [("GS-1",)]
         assert conn.exec_driver_sql("SELECT * FROM effect_prevalence_by_pinion_lot").all() == []
     upgrade(engine)
+
+
+def test_0007_adds_the_diagnosis_gains_and_back(engine):
+    """Up from 0006 the four gain columns of ``diagnoses`` are there (NULL for rows written before),
+    back to 0006 they go and every diagnosis view still runs."""
+    from importlib import import_module
+
+    diagnoses = import_module("rackqc.db.migrations.versions.0004_diagnoses")
+    gains = {"yoke_gain", "yoke_gain_stderr", "roll_gain", "roll_gain_stderr"}
+    assert gains <= {c["name"] for c in inspect(engine).get_columns("diagnoses")}
+    with engine.connect() as conn, migration_transaction(conn):
+        command.downgrade(alembic_config(conn), "0006")
+    assert not gains & {c["name"] for c in inspect(engine).get_columns("diagnoses")}
+    with engine.connect() as conn:
+        assert all(conn.exec_driver_sql(f"SELECT * FROM {v}").all() == [] for v in diagnoses.VIEW_ORDER)
+    upgrade(engine)
+    assert schema_differences(engine) == []

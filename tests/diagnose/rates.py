@@ -13,7 +13,8 @@ finding where the bench has no model error and no outside effect (clean, coloure
 effects: a false alarm of its own kind); any structure left under ``unexplained`` where nothing
 outside the catalogue is hidden (clean and catalogue rows: the structure screen's false alarms); and
 the yoke and roll floors within ±20 % of the truth's
-(station σ and the CMM's U/2 propagated). The gain rows ``gain ±30 % on the true rack`` move each run's
+(station σ and the CMM's U/2 propagated); and the gear sets of a station whose population (the
+scenario's gear sets grouped by bench station) warns of a gain on a channel. The gain rows ``gain ±30 % on the true rack`` move each run's
 yoke travel and roll by ±30 % of the prediction from the true rack (:func:`with_gain`) and count the
 constant gain's own finding.
 """
@@ -114,15 +115,26 @@ def scenario_row(name: str, plant: dict, sets: int, seed0: int) -> str:
         cases = _proof().read_cases(Path(tmp), seed)
         if "gain" in plant:
             cases = [with_gain(c, plant["gain"]) for c in cases]
-        grades = [grade(name, plant, c, diagnose(c.run, c.product, c.rack, c.prediction())) for c in cases]
+        reports = [diagnose(c.run, c.product, c.rack, c.prediction()) for c in cases]
+        grades = [grade(name, plant, c, d) for c, d in zip(cases, reports)]
     n = len(grades)
+    gains = population_gain_sets(reports)
     found = [g["found"] for g in grades if "found" in g]
     model_form = [g["model_form_false"] for g in grades if "model_form_false" in g]
     structure = [g["structure_false"] for g in grades if "structure_false" in g]
     return (f"| {name} | {n} | {sum(g['false'] for g in grades)} | "
             f"{f'{sum(found)} of {len(found)}' if found else '–'} | "
             f"{f'{sum(model_form)} of {len(model_form)}' if model_form else '–'} | "
-            f"{f'{sum(structure)} of {len(structure)}' if structure else '–'} | {sum(g['floor'] for g in grades)} of {n} |")
+            f"{f'{sum(structure)} of {len(structure)}' if structure else '–'} | {sum(g['floor'] for g in grades)} of {n} | "
+            f"{gains} of {n} |")
+
+
+def population_gain_sets(reports) -> int:
+    """Gear sets of a station whose population warns of a gain (population.gain_warnings)."""
+    from rackqc.pipeline.diagnose import diagnose_population
+
+    groups = diagnose_population(reports, by="station").groups
+    return sum(g["n_sets"] for g in groups if any(w["kind"] == "model_gain" for w in g["warnings"]))
 
 
 #: Effect sizes of the power curve, in standard errors of the fit (σ of its amplitude).
@@ -223,8 +235,8 @@ def main(argv=None) -> None:
                 print("\n".join(rows.result()), flush=True)
         return
     print("| scenario | gear sets | catalogue effect wrongly concluded | its finding | model form where none "
-          "| structure left where none | floors within ±20 % |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
+          "| structure left where none | floors within ±20 % | station warns of a gain |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- |")
     chosen = [(name, plant) for name, plant in SCENARIOS if args.only in name]
     with ProcessPoolExecutor(max(1, args.workers)) as pool:
         rows = [pool.submit(scenario_row, name, plant, args.sets, args.seed) for name, plant in chosen]

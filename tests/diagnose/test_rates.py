@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from scipy.stats import binom
 
-from rackqc.pipeline.diagnose import diagnose
+from rackqc.pipeline.diagnose import diagnose, diagnose_population
 from rackqc.sample_data.plant import generate_plant
 
 
@@ -50,8 +50,9 @@ def test_a_wrong_model_or_coloured_noise_concludes_no_catalogue_effect_and_the_f
         name, plant, tmp_path, read_plant, seed_for):
     seed = seed_for("rates", name)
     generate_plant(tmp_path, N_SETS, seed, **plant)
-    grades = [(c.gear_set, grade(name, plant, c, diagnose(c.run, c.product, c.rack, c.prediction())))
-              for c in read_plant(tmp_path, seed)]
+    cases = read_plant(tmp_path, seed)
+    reports = [diagnose(c.run, c.product, c.rack, c.prediction()) for c in cases]
+    grades = [(c.gear_set, grade(name, plant, c, d)) for c, d in zip(cases, reports)]
     n = len(grades)
     wrong = [s for s, g in grades if g["false"]]
     assert len(wrong) <= allowed(n, 0.02), f"seed {seed}, {name}: a catalogue effect in {wrong} of {n}"
@@ -59,6 +60,37 @@ def test_a_wrong_model_or_coloured_noise_concludes_no_catalogue_effect_and_the_f
     assert len(missed) <= allowed(n, 0.10), f"seed {seed}, {name}: the model-form finding missed in {missed}"
     floors = [s for s, g in grades if not g["floor"]]
     assert len(floors) <= allowed(n, 0.02), f"seed {seed}, {name}: floors beyond ±20 % of the truth in {floors}"
+    if "model_errors" not in plant:     # a right baseline's gains scatter as their errors say
+        assert population_gains(reports) == [], f"seed {seed}, {name}: the population warns of a gain"
+
+
+def population_gains(reports) -> list[dict]:
+    """The population's gain warnings over the reports as one group."""
+    return [w for w in diagnose_population(reports).groups[0]["warnings"] if w["kind"] == "model_gain"]
+
+
+#: Gear sets of the gain test: at 8 the group's test finds the sample plant's gain in 97 % (resampled
+#: from 40 gear sets' fitted gains), at 12 in 99.98 %.
+N_GAIN_SETS = 24
+
+
+@pytest.mark.slow
+def test_a_gain_error_below_one_runs_reach_is_what_the_population_warns_of(tmp_path, read_plant, seed_for):
+    """The sample plant's gain model error (5-10 %, either sign, drawn per gear set) is 1-4 σ of one
+    run's fitted gain: a run cannot conclude it, and must not blame the catalogue for it; the gear sets
+    together show it, as a population warning of a gain on a channel (docs/diagnosis.md, "Population")."""
+    plant = {"model_errors": ("gain",)}
+    seed = seed_for("rates", "population gain")
+    generate_plant(tmp_path, N_GAIN_SETS, seed, **plant)
+    cases = read_plant(tmp_path, seed)
+    reports = [diagnose(c.run, c.product, c.rack, c.prediction()) for c in cases]
+    wrong = [c.gear_set for c, d in zip(cases, reports) if grade("gain", plant, c, d)["false"]]
+    assert len(wrong) <= allowed(len(cases), 0.02), f"seed {seed}: a catalogue effect in {wrong}"
+    warned = population_gains(reports)
+    fitted = [(c.truth.get("model_errors"), [(x.name, x.params, x.stderr) for x in r.candidates if "gain" in x.name])
+              for c, r in zip(cases, reports)]
+    assert warned, f"seed {seed}: no population gain warning; truth and fitted gains {fitted}"
+    assert all("probably the baseline model" in w["description"] for w in warned)
 
 
 def test_the_binomial_margin_is_what_the_docstring_says():

@@ -209,13 +209,12 @@ def stored_population(day, by):
 
 
 def population_warnings(groups: list[dict], by: str) -> html.Div | None:
-    """Effects concluded in most gear sets of a group with parameters that do not vary as their physics
-    would (rackqc.pipeline.diagnose.population.physics_warnings), one line each, in words."""
-    lines = [html.Li([html.B(f"{w['effect']} concluded in most gear sets of {by} {g['group']}"),
-                      (f" ({100 * w['missing_share']:.0f} % of {g['n_sets']}) with parameters that do not vary like "
-                       f"its physics (size spread {100 * w['size_cv']:.0f} % of its mean): probably a model error, "
-                       "not the pinions.")], className="population-warning", title=w["description"])
-             for g in groups for w in g.get("warnings", [])]
+    """The population's warnings, one line each, in words: effects concluded in most gear sets of a
+    group with parameters that do not vary as their physics would (``probable_model_error``), and a
+    gain of the baseline the group's runs show together (``model_gain``;
+    rackqc.pipeline.diagnose.population)."""
+    lines = [html.Li([html.B(head), rest], className="population-warning", title=w["description"])
+             for g in groups for w in g.get("warnings", []) for head, rest in [diagnosis.warning_words(w, g, by)]]
     return html.Div([html.H4("Probable model errors"), html.Ul(lines)],
                     className="message message-warning") if lines else None
 

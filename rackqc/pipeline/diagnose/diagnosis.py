@@ -226,7 +226,7 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     note = "" if problem.channels else (
         "nothing to compare: the baseline has no value on this run"
         + (f" (the rack geometry misses spaces {rack.missing_spaces()})" if rack.missing_spaces() else ""))
-    candidates = tuple(c for c in selection.candidates if not is_model_form(c.name))
+    candidates = tuple(c for c in selection.candidates if not is_model_form(c.name) or _kind(c.name) == "gain")
     return Diagnosis(run_data.gear_set, model, run_data.test, channels, candidates, missing,
                      unexplained, dict(run_data.meta), threshold, phase, note)
 

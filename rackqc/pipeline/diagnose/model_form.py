@@ -73,7 +73,7 @@ class ModelForm(Effect):
 
     def __init__(self, kind: str, channel: str, dilution: float = 0.0):
         self.kind, self.channel, self.dilution = kind, channel, float(dilution)
-        self.name = f"{PREFIX}{kind}:{channel_of(channel).short}"
+        self.name = term_name(kind, channel_of(channel).short)
         self.physics = f"model form: {kind.replace('_', ' ')} of the {channel_of(channel).label} prediction"
         self.channels = (channel,)
         self.parameters = _PARAMETERS[kind]
@@ -254,7 +254,7 @@ def profiled_gains(problem, selection, threshold: float):
     from rackqc.pipeline.diagnose.selection import with_term
 
     for channel in CHANNELS:
-        name = f"{PREFIX}gain:{channel_of(channel).short}"
+        name = term_name("gain", channel_of(channel).short)
         if name not in problem.terms or name in selection.selected:
             continue
         starts = {n: selection.final.fits[n].params for n in selection.selected if not problem.terms[n].linear}
@@ -263,6 +263,11 @@ def profiled_gains(problem, selection, threshold: float):
         if criterion <= threshold:
             selection = with_term(problem, selection, name, fit, criterion) or selection
     return selection
+
+
+def term_name(kind: str, short: str) -> str:
+    """A model-form term's candidate name, e.g. ``model_form:gain:roll`` (kind, channel short name)."""
+    return f"{PREFIX}{kind}:{short}"
 
 
 def is_model_form(name: str) -> bool:

@@ -12,6 +12,15 @@ most gear sets of a group (share ≥ :data:`MOST`, at least :data:`MIN_SETS`) wh
 varies (coefficient of variation below :data:`STEADY_CV`: independent pinions' runouts and
 patterns spread far more) is what a baseline model error looks like, the same shortfall of the
 model showing up on every gear set; the group's ``warnings`` say so.
+
+And it sees what no single run can: a gain on the prediction. One run's constant gain has a standard
+error of 3-5 % on the roll and the yoke travel (the CMM's per-space scatter is most of what a gain
+moves), so a baseline 5-10 % off in gain is 1-4 σ in each run and is not concluded there. Over a
+group's gear sets the fitted gains of a right baseline scatter as their standard errors say (z = g/σ,
+Σz² is χ² with n degrees of freedom; their weighted mean is within its own error of 0); a wrong one
+makes them scatter wider or sit off zero. :func:`gain_warnings` tests both per channel, over the gear
+sets whose run shows nothing on that channel (what a run shows, it reports itself), and warns when
+chance would give what is seen with probability below :data:`GAIN_P`.
 """
 
 from __future__ import annotations
@@ -22,10 +31,12 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 import pandas as pd
+from scipy import stats
 
 from rackqc.effects.builtin import BUILTIN_EFFECTS
 from rackqc.effects.pinion_locked import PinionLockedEffect
 from rackqc.pipeline.diagnose.diagnosis import Diagnosis
+from rackqc.pipeline.diagnose.model_form import term_name
 
 Report = Diagnosis | Mapping | str
 Grouping = str | Callable[[dict], Any] | Mapping[str, Any] | None
@@ -36,6 +47,8 @@ MOST = 0.6
 MIN_SETS = 5
 #: ... with a size whose coefficient of variation is below this is flagged as a probable model error.
 STEADY_CV = 0.25
+#: A group's gains (at least MIN_SETS) are flagged when chance gives their scatter or mean below this.
+GAIN_P = 1e-4
 PINION_LOCKED = frozenset(n for n, e in BUILTIN_EFFECTS.items() if issubclass(e, PinionLockedEffect))
 
 
@@ -121,7 +134,7 @@ def _summarise(group, ds: list[dict], params: pd.DataFrame) -> dict:
                     "params": {p: _distribution(v["value"].to_numpy(float)) for p, v in table.groupby("param")}})
     return {"group": group, "n_sets": n, "none_missing": sum(1 for d in ds if not d["missing"]),
             "effects": out, "unexplained": dict(sorted(structured.items(), key=lambda kv: -kv[1])),
-            "warnings": physics_warnings(out, n)}
+            "warnings": physics_warnings(out, n) + gain_warnings(ds)}
 
 
 def physics_warnings(effects: list[dict], n_sets: int) -> list[dict]:
@@ -139,6 +152,57 @@ def physics_warnings(effects: list[dict], n_sets: int) -> list[dict]:
                             f"with nearly the same size (spread {100 * cv:.0f} % of its mean): pinions are independent, "
                             "their errors are not; probably the baseline model, not the pinions")})
     return out
+
+
+def gain_warnings(ds: list[dict]) -> list[dict]:
+    """Per channel, a gain of the baseline the group's runs show together and none alone (module docstring).
+
+    Each report's constant gain is its candidate ``model_form:gain:<channel>`` (g and its standard
+    error); a gear set whose run reports structure or a concluded effect on that channel is left out.
+    """
+    out = []
+    for channel in ("yoke", "roll"):
+        g, se = _gains(ds, channel)
+        n = len(g)
+        if n < MIN_SETS:
+            continue
+        z = g / se
+        weight = 1.0 / se ** 2
+        mean = float(np.sum(weight * g) / np.sum(weight))
+        mean_se = float(1.0 / np.sqrt(np.sum(weight)))
+        p_scatter = float(stats.chi2.sf(np.sum(z ** 2), n))
+        p_mean = float(2.0 * stats.norm.sf(abs(mean) / mean_se))
+        if min(p_scatter, p_mean) >= GAIN_P:
+            continue
+        label = {"yoke": "yoke travel", "roll": "roll"}[channel]
+        rms_z = float(np.sqrt(np.mean(z ** 2)))
+        spread = float(np.sqrt(max(np.mean(g ** 2 - se ** 2), 0.0)))
+        out.append({"effect": f"gain on the {label}", "kind": "model_gain", "channel": channel, "n_sets": n,
+                    "gain_mean": mean, "gain_mean_stderr": mean_se, "gain_spread": spread, "rms_z": rms_z,
+                    "p_scatter": p_scatter, "p_mean": p_mean, "description": (
+                        f"the {label} follows the prediction with a gain that is off beyond what each run's "
+                        f"CMM allows: over {n} gear sets whose runs alone show nothing on the {label}, the "
+                        f"gains (1 + g) average {1 + mean:.3f} ± {mean_se:.3f} and scatter {rms_z:.1f}× their "
+                        f"standard errors (about ±{100 * spread:.0f} % beyond them; chance: p = "
+                        f"{min(p_scatter, p_mean):.0e}): probably the baseline model, too small to show in one run")})
+    return out
+
+
+def _gains(ds: list[dict], channel: str) -> tuple[np.ndarray, np.ndarray]:
+    """(g, σ of g) of the channel's constant gain over the reports whose run shows nothing on it."""
+    term = term_name("gain", channel)
+    pairs = []
+    for d in ds:
+        shows = any(u["channel"] == channel for u in d.get("unexplained", [])) or any(
+            channel in c.get("channels", ()) for c in d["candidates"] if c["effect"] in d["missing"])
+        gain = next((c for c in d["candidates"] if c["effect"] == term), None)
+        if shows or gain is None:
+            continue
+        g, se = gain["params"].get("g"), (gain.get("stderr") or {}).get("g")
+        if g is not None and se is not None and np.isfinite(se) and se > 0:
+            pairs.append((g, se))
+    values = np.array(pairs, float).reshape(-1, 2)
+    return values[:, 0], values[:, 1]
 
 
 def _distribution(values: np.ndarray) -> dict:

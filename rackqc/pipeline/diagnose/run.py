@@ -48,6 +48,7 @@ from rackqc.pipeline.diagnose.key import (  # noqa: F401 (RULES_VERSION: the sta
     input_hash,
     other_baseline,
 )
+from rackqc.pipeline.diagnose.model_form import term_name
 from rackqc.pipeline.diagnose.rundata import RunData, measured_channels, stored_run_data
 from rackqc.pipeline.parallel import executor, worker_count
 
@@ -58,6 +59,10 @@ TEST = BenchTest.RACK_DRIVE.value
 POOL_FROM = 40
 #: Ids per IN (...) list: far below SQLite's and PostgreSQL's limits on bound parameters.
 IN_CHUNK = 500
+
+
+#: Short channel name -> its (constant gain, standard error) columns of ``diagnoses``.
+GAIN_COLUMNS = {"yoke": ("yoke_gain", "yoke_gain_stderr"), "roll": ("roll_gain", "roll_gain_stderr")}
 
 
 def channel_columns() -> dict[str, tuple[str, str]]:
@@ -280,6 +285,10 @@ def diagnosis_rows(task: GearSetTask, job: Job, report: dict) -> tuple[dict, lis
     for short, (rms_column, floor_column) in channel_columns().items():
         channel = report["channels"].get(short, {})
         row[rms_column], row[floor_column] = channel.get("rms_residual"), channel.get("noise_floor")
+    for short, (gain_column, stderr_column) in GAIN_COLUMNS.items():
+        gain = next((c for c in report["candidates"] if c["effect"] == term_name("gain", short)), None)
+        row[gain_column] = None if gain is None else gain["params"].get("g")
+        row[stderr_column] = None if gain is None else (gain.get("stderr") or {}).get("g")
     unexplained = [{k: u[k] for k in ("channel", "domain", "description", "fraction_of_residual")}
                    for u in report["unexplained"]]
     row |= {"n_missing": len(report["missing"]), "n_unexplained": len(unexplained), "unexplained": unexplained,
@@ -297,7 +306,8 @@ def _row(task: GearSetTask, job: Job, status: str, error: str | None) -> dict:
             "pinion_lot": task.pinion_lot,
             "status": status, "error": error, "n_missing": 0, "n_unexplained": 0, "unexplained": [], "report": None,
             "input_hash": job.input_hash, "computed_at": datetime.now(),
-            **{column: None for pair in channel_columns().values() for column in pair}}
+            **{column: None for pair in channel_columns().values() for column in pair},
+            **{column: None for pair in GAIN_COLUMNS.values() for column in pair}}
 
 
 def _where(task: GearSetTask, job: Job) -> str:
