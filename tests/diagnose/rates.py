@@ -3,6 +3,7 @@
     python tests/diagnose/rates.py [--sets 12] [--seed 1] [--workers 2]
     python tests/diagnose/rates.py --power [--sets 20] [--seed 1]     # detection rate vs size in σ
                                                    # (two built-ins and the constant gain)
+    python tests/diagnose/rates.py --plugins [--sets 20] [--seed 1]   # outside effects as plug-ins
 
 Every scenario is a fresh plant (seed from --seed and the scenario), its rack-drive runs read back
 with the real readers and diagnosed against the analytical model on the CMM report each run uses.
@@ -58,6 +59,8 @@ SCENARIOS = (
     + [(f"model error: gain {g:+.0%} on the true rack", {"gain": g}) for g in (0.3, -0.3)]
     + [(f"AR(1) yoke noise φ {phi}, σ {s} µm", {"coloured_noise": {"yoke_position": (phi, s)}})
        for phi, s in ((0.9, 0.2), (0.99, 0.2), (0.999, 0.4))]
+    + [(f"AR(1) roll noise φ {phi}, σ {s}°", {"coloured_noise": {"rack_roll": (phi, s)}})
+       for phi, s in ((0.99, 0.0006), (0.999, 0.0006))]
     + [(f"outside: {e}", {"hidden": (e,)}) for e in OUTSIDE_CHANNEL]
     + [(f"catalogue: {e}", {"hidden": (e,)}) for e in ("pinion_runout", "pinion_pitch", "pinion_helix",
                                                         "rack_bow", "thermal_drift", "yoke_friction")]
@@ -135,6 +138,47 @@ def population_gain_sets(reports) -> int:
 
     groups = diagnose_population(reports, by="station").groups
     return sum(g["n_sets"] for g in groups if any(w["kind"] == "model_gain" for w in g["warnings"]))
+
+
+#: The outside effects written as plug-ins, as an engineer would from the report (tests/data/plugins).
+PLUGINS = Path(__file__).parents[1] / "data" / "plugins"
+
+
+def plugin_row(effect: str, sets: int, seed0: int) -> str:
+    """The outside effect written as a plug-in file (``PLUGINS``; the dent's at the space the report
+    said stands out, as the engineer would type it in): how often it is named, and the out-of-sample
+    RMS of its channel with it fitted (validation.out_of_sample_error) against 1.2 × the floor, the
+    report's and the truth's (station σ and the CMM's U/2 propagated, as :func:`grade`)."""
+    from rackqc.pipeline.diagnose import out_of_sample_error
+
+    seed = zlib.crc32(f"{seed0}:plugin:{effect}".encode())
+    short = {"yoke_position": "yoke", "rack_roll": "roll"}[OUTSIDE_CHANNEL[effect]]
+    named, within, within_truth, ratios = 0, 0, 0, []
+    with tempfile.TemporaryDirectory() as tmp:
+        generate_plant(Path(tmp) / "plant", sets, seed, hidden=(effect,))
+        cases = _proof().read_cases(Path(tmp) / "plant", seed)
+        for i, c in enumerate(cases):
+            plugin = PLUGINS / f"{effect}.py"
+            if effect == "space_dent":
+                first = diagnose(c.run, c.product, c.rack, c.prediction())
+                spaces = [k for u in first.unexplained for k in u.detail.get("spaces", [])]
+                if not spaces:
+                    ratios.append(np.nan)
+                    continue
+                plugin = Path(tmp) / f"space_dent_{i}.py"
+                plugin.write_text((PLUGINS / "space_dent.py").read_text(encoding="utf-8")
+                                  .replace("SPACE = 7", f"SPACE = {int(spaces[0])}"), encoding="utf-8")
+            d = diagnose(c.run, c.product, c.rack, c.prediction(), plugins=[plugin])
+            named += list(d.missing) == [effect]
+            channel = next(x for x in d.channels if x.channel == OUTSIDE_CHANNEL[effect])
+            oos = out_of_sample_error(c.run, c.product, c.rack, c.prediction(), [effect], plugins=[plugin])[short]
+            true = np.sqrt(c.truth["noise"][channel.channel] ** 2 + channel.space_noise_cmm ** 2 * (2 / 3))
+            within += oos <= 1.2 * channel.noise_floor
+            within_truth += oos <= 1.2 * true
+            ratios.append(oos / true)
+    n = len(cases)
+    return (f"| {effect} ({short}) | {n} | {named} of {n} | {within} of {n} | {within_truth} of {n} | "
+            f"{np.nanmedian(ratios):.2f} ({np.nanmax(ratios):.2f}) |")
 
 
 #: Effect sizes of the power curve, in standard errors of the fit (σ of its amplitude).
@@ -224,7 +268,17 @@ def main(argv=None) -> None:
     ap.add_argument("--workers", type=int, default=2, help="processes, one scenario each (default 2)")
     ap.add_argument("--power", action="store_true",
                     help="the power curve instead: detection rate against effect size in σ of the fit")
+    ap.add_argument("--plugins", action="store_true",
+                    help="each outside effect written as a plug-in: named, and its out-of-sample error")
     args = ap.parse_args(argv)
+    if args.plugins:
+        print("| outside effect as a plug-in | gear sets | named exactly | out-of-sample ≤ 1.2 × floor | "
+              "≤ 1.2 × the truth's floor | out-of-sample / truth's floor: median (max) |")
+        print("| --- | --- | --- | --- | --- | --- |")
+        with ProcessPoolExecutor(max(1, args.workers)) as pool:
+            for row in [pool.submit(plugin_row, e, args.sets, args.seed) for e in OUTSIDE_CHANNEL]:
+                print(row.result(), flush=True)
+        return
     if args.power:
         print("| effect | gear sets | " + " | ".join(f"{k} σ" for k in POWER_SIGMAS) + " |")
         print("| --- | --- |" + " --- |" * len(POWER_SIGMAS))
