@@ -148,12 +148,13 @@ def plugin_row(effect: str, sets: int, seed0: int) -> str:
     """The outside effect written as a plug-in file (``PLUGINS``; the dent's at the space the report
     said stands out, as the engineer would type it in): how often it is named, and the out-of-sample
     RMS of its channel with it fitted (validation.out_of_sample_error) against 1.2 × the floor, the
-    report's and the truth's (station σ and the CMM's U/2 propagated, as :func:`grade`)."""
+    report's and the truth's (station σ and the CMM's U/2 propagated, as :func:`grade`), and against
+    1.2 × what the true effect leaves (:func:`achievable`)."""
     from rackqc.pipeline.diagnose import out_of_sample_error
 
     seed = zlib.crc32(f"{seed0}:plugin:{effect}".encode())
     short = {"yoke_position": "yoke", "rack_roll": "roll"}[OUTSIDE_CHANNEL[effect]]
-    named, within, within_truth, ratios = 0, 0, 0, []
+    named, within, within_truth, within_reach, ratios = 0, 0, 0, 0, []
     with tempfile.TemporaryDirectory() as tmp:
         generate_plant(Path(tmp) / "plant", sets, seed, hidden=(effect,))
         cases = _proof().read_cases(Path(tmp) / "plant", seed)
@@ -161,7 +162,10 @@ def plugin_row(effect: str, sets: int, seed0: int) -> str:
             plugin = PLUGINS / f"{effect}.py"
             if effect == "space_dent":
                 first = diagnose(c.run, c.product, c.rack, c.prediction())
-                spaces = [k for u in first.unexplained for k in u.detail.get("spaces", [])]
+                # The space the report says stands out most: the CMM-floor finding's first (they are
+                # ordered by how far each exceeds), else the tooth-space domain's.
+                spaces = [k for domain in ("space_scatter", "tooth_space") for u in first.unexplained
+                          if u.domain == domain for k in u.detail.get("spaces", [])]
                 if not spaces:
                     ratios.append(np.nan)
                     continue
@@ -175,10 +179,32 @@ def plugin_row(effect: str, sets: int, seed0: int) -> str:
             true = np.sqrt(c.truth["noise"][channel.channel] ** 2 + channel.space_noise_cmm ** 2 * (2 / 3))
             within += oos <= 1.2 * channel.noise_floor
             within_truth += oos <= 1.2 * true
-            ratios.append(oos / true)
+            reach = achievable(c, effect)[short]
+            within_reach += oos <= 1.2 * reach
+            ratios.append(oos / reach)
     n = len(cases)
     return (f"| {effect} ({short}) | {n} | {named} of {n} | {within} of {n} | {within_truth} of {n} | "
-            f"{np.nanmedian(ratios):.2f} ({np.nanmax(ratios):.2f}) |")
+            f"{within_reach} of {n} | {np.nanmedian(ratios):.2f} ({np.nanmax(ratios):.2f}) |")
+
+
+def achievable(case, effect: str) -> dict[str, float]:
+    """The out-of-sample RMS per channel of the run with the outside effect's true contribution taken
+    off (the generator's class at the truth's parameters, on the diagnosis's own baseline): what a
+    plug-in of that form reaches at best. Above the floor for the gains: the bench multiplies the
+    true rack's prediction, so the CMM's error of the baseline is scaled by the gain too."""
+    from dataclasses import replace
+
+    from rackqc.effects.base import EffectContext
+    from rackqc.pipeline.diagnose import out_of_sample_error
+    from rackqc.sample_data.hidden import OUTSIDE_EFFECTS
+
+    prediction = case.prediction()
+    ctx = EffectContext(case.run.kinematics, case.product, case.rack, prediction.channels())
+    true = OUTSIDE_EFFECTS[effect]().contribution(ctx, case.truth["effects"][effect])
+    measured = dict(case.run.measured)
+    for ch, v in true.items():
+        measured[ch] = measured[ch] - v
+    return out_of_sample_error(replace(case.run, measured=measured), case.product, case.rack, prediction, [])
 
 
 #: Effect sizes of the power curve, in standard errors of the fit (σ of its amplitude).
@@ -273,8 +299,9 @@ def main(argv=None) -> None:
     args = ap.parse_args(argv)
     if args.plugins:
         print("| outside effect as a plug-in | gear sets | named exactly | out-of-sample ≤ 1.2 × floor | "
-              "≤ 1.2 × the truth's floor | out-of-sample / truth's floor: median (max) |")
-        print("| --- | --- | --- | --- | --- | --- |")
+              "≤ 1.2 × the truth's floor | ≤ 1.2 × what the true effect leaves | out-of-sample / what the "
+              "true effect leaves: median (max) |")
+        print("| --- | --- | --- | --- | --- | --- | --- |")
         with ProcessPoolExecutor(max(1, args.workers)) as pool:
             for row in [pool.submit(plugin_row, e, args.sets, args.seed) for e in OUTSIDE_CHANNEL]:
                 print(row.result(), flush=True)
