@@ -116,3 +116,41 @@ def test_the_variogram_fit_of_every_phi_at_once_is_the_least_squares_fit_of_each
         (white, sigma2), *_ = np.linalg.lstsq(design, gamma, rcond=None)
         assert sigma2 == pytest.approx(v, rel=1e-9, abs=1e-15) and white >= 0
         assert float(np.sum((design @ (white, sigma2) - gamma) ** 2)) == pytest.approx(misfit, rel=1e-7, abs=1e-18)
+
+
+@pytest.mark.parametrize("phi", [0.5, 0.99, 0.999])
+def test_the_detrended_variograms_are_those_of_the_projected_covariance(phi):
+    """The closed forms of coloured.detrended_variograms against the covariance written out: the
+    stroke difference's white part I and AR(1) part R − g gᵀ, a line in the sample index removed."""
+    from rackqc.pipeline.diagnose.coloured import detrended_variograms
+
+    n, lags = 400, np.array([5, 10, 20, 50, 100])
+    gap = 0.5 * np.abs((2 * n + 10 - np.arange(n)) - np.arange(n))        # up first, turn after the last
+    white, coloured = detrended_variograms(np.array([phi]), lags, gap)
+    k = np.arange(n, dtype=float)
+    x = np.stack([np.ones(n), k], axis=1)
+    m = np.eye(n) - x @ np.linalg.inv(x.T @ x) @ x.T
+
+    def variogram(c):
+        return np.array([np.mean(np.diag(c)[t:] + np.diag(c)[:-t] - 2 * np.diag(c, t)) / 2 for t in lags])
+
+    r = phi ** np.abs(k[:, None] - k[None, :])
+    g = phi ** gap
+    np.testing.assert_allclose(white, variogram(m), rtol=1e-10, atol=1e-13)
+    np.testing.assert_allclose(coloured[0], variogram(m @ (r - np.outer(g, g)) @ m), rtol=1e-8, atol=1e-12)
+
+
+def test_the_slowest_noise_is_read_near_its_size_now_that_the_line_removed_is_modelled(kin, seed_for):
+    """φ 0.999 of 0.4 µm on 0.35 µm white: what weighs a slow term, σ_c²/(1 − φ), read 106 at the
+    median of 100 draws under the slowest allowed noise (27.6 at the estimate) when the variogram's
+    model ignored the line removed and the strokes' shared noise at the turn; the truth is 160. With
+    both modelled, 214 and 91 (docs/diagnosis.md, "The slowest noise ..."). Asked here: at least
+    0.8 × the truth's under the slowest allowed, over 60 fresh draws."""
+    rng = np.random.default_rng(seed_for("slowest_noise_size"))
+    s, n = kin.rack_position_mm, len(kin.rack_position_mm)
+    weights = []
+    for _ in range(60):
+        found = estimate_coloured(rng.normal(0.0, 0.35, n) + ar1_noise(0.999, 0.4, n, rng), s, kin.direction, 0.35)
+        phi, sigma = found.slowest or (found.phi, found.sigma)
+        weights.append(sigma ** 2 / (1.0 - phi))
+    assert np.median(weights) >= 0.8 * 0.4 ** 2 / (1.0 - 0.999), np.median(weights)

@@ -4,16 +4,19 @@ The floor's sensor noise is white; a bench's transducer also drifts slowly and i
 vibrates, AR(1) noise x_k = φ x_{k−1} + e_k of standard deviation σ_c. It is estimated from the run
 where no effect can be: the difference of the two strokes at the same rack positions, which
 cancels everything locked to the rack or the pinion (the CMM's per-space error, a bow, pinion
-patterns) and, after a constant and a line (friction, a linear drift) are removed, holds twice the
-white noise and the two strokes' coloured noise. Its variogram γ(τ) = ½·mean((d_{k+τ} − d_k)²) at
-lags τ = 5 … 1000 samples is W + 2σ_c²(1 − φ^τ) (W the white part, the interpolation of the other
-stroke included; 2σ_c²: the two strokes' noise); W, σ_c² ≥ 0 by least squares for each φ of a grid
-(1 − φ from 0.3 down to the slowest the run can show, :data:`SLOWEST`), the best φ kept. A variogram
-does not see anything that lowers the autocovariance by the same amount at every lag: the line
-removed (it takes a large part of the slowest noise) and the strokes' cancellation near the turning
-point. The autocovariance at lags 5 and 50, used before, read σ_c 0.18-0.26 µm for a true 0.4 µm at
-φ 0.999, φ 0.992-0.997, and let a catalogue effect be concluded on 2 of 10 such clean gear sets; now
-σ_c reads 0.19-0.44 µm there (p10-p90) and 6 of 50 still conclude one (docs/diagnosis.md).
+patterns) and, after a constant and a line in time (friction, a linear drift) are removed, holds
+twice the white noise and the two strokes' coloured noise. Its variogram γ(τ) = ½·mean((d_{k+τ} −
+d_k)²) at lags τ = 5 … 1000 samples is, in expectation, W·w(τ) + 2σ_c²·a_φ(τ) (W the white part, the
+interpolation of the other stroke included; 2σ_c²: the two strokes' noise): w and a_φ the variograms
+of unit white and AR(1) stroke differences after the same line is removed, and with the two strokes'
+readings of a position sharing part of the noise where they are close in time, near the turning
+point (:func:`detrended_variograms`; without the line and the sharing, w = 1 and a_φ = 1 − φ^τ).
+W, σ_c² ≥ 0 by least squares for each φ of a grid (1 − φ from 0.3 down to the slowest the run can
+show, :data:`SLOWEST`), the best φ kept. Modelling the line and the sharing matters for the slowest
+noise, where they take most of it: with the plain 1 − φ^τ, φ 0.999 of 0.4 µm read φ 0.998 of 0.27 µm
+(medians of 100 draws), and σ_c²/(1 − φ), what weighs a slow term, 28 µm² at the estimate and 106
+under the slowest allowed noise, for a truth of 160; modelled, 0.9986 of 0.32 µm, 91 and 214
+(docs/diagnosis.md, "The slowest noise the run cannot rule out").
 
 An effect's χ² gain was weighed under white noise. Under white plus AR(1) noise the variance of
 its fitted amplitude grows by
@@ -41,6 +44,7 @@ at least halves the misfit of a flat variogram (white noise alone): :data:`WHITE
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -99,10 +103,13 @@ def estimate_coloured(residual: np.ndarray, rack_position_mm: np.ndarray, direct
     inside = (s[up] >= s[down].min()) & (s[up] <= s[down].max())
     rows = up[inside]
     diff = r[rows] - np.interp(s[rows], s[down][order], r[down][order])
-    diff = diff - np.polyval(np.polyfit(s[rows], diff, 1), s[rows])
+    # Half the time between the two samples of each position: where the strokes' noise cancels.
+    gap = 0.5 * np.abs(np.interp(s[rows], s[down][order], down[order].astype(float)) - rows)
+    k = np.arange(len(diff), dtype=float)
+    diff = diff - np.polyval(np.polyfit(k, diff, 1), k)
     lags = np.array([lag for lag in LAGS if lag < len(diff) // 2])
     gamma = np.array([0.5 * float(np.mean((diff[lag:] - diff[:-lag]) ** 2)) for lag in lags])
-    fits = _fit_variogram(lags, gamma, 1.0 - SLOWEST / len(diff))
+    fits = _fit_variogram(lags, gamma, 1.0 - SLOWEST / len(diff), gap)
     if not fits:
         return None
     misfit, phi, sigma2 = min(fits)
@@ -119,21 +126,90 @@ def estimate_coloured(residual: np.ndarray, rack_position_mm: np.ndarray, direct
                          (flat - misfit) / misfit if misfit > 0 else float("inf"))
 
 
-def _fit_variogram(lags: np.ndarray, gamma: np.ndarray, phi_max: float) -> list[tuple[float, float, float]]:
-    """(misfit, φ, v) of γ(τ) ≈ W + v(1 − φ^τ), W and v ≥ 0 by least squares, for each φ ≤ phi_max of
-    the grid where both are."""
-    # Every φ of the grid at once: for each, the 2 × 2 normal equations of [1, 1 − φ^τ] (well
-    # conditioned: the two columns differ for every φ of the grid), solved in closed form.
+def _fit_variogram(lags: np.ndarray, gamma: np.ndarray, phi_max: float,
+                   gap: np.ndarray | None = None) -> list[tuple[float, float, float]]:
+    """(misfit, φ, v) of γ(τ) ≈ W·w(τ) + v·a_φ(τ), W and v ≥ 0 by least squares, for each φ ≤ phi_max
+    of the grid where both are.
+
+    ``gap``: per sample of the stroke difference, half the samples between its two strokes' readings;
+    with it, w and a_φ are the variograms a white and an AR(1) stroke difference of unit variance have
+    *after* the line over the run is removed (:func:`detrended_variograms`); without, 1 and 1 − φ^τ."""
     phis = 1.0 - np.geomspace(0.3, 1.0 - phi_max, _GRID)
-    u = 1.0 - phis[:, None] ** np.asarray(lags, float)[None, :]
-    m, su, suu = len(lags), u.sum(axis=1), (u * u).sum(axis=1)
-    sg, sug = float(gamma.sum()), u @ gamma
-    det = m * suu - su * su
-    white = (suu * sg - su * sug) / det
-    sigma2 = (m * sug - su * sg) / det
-    misfit = ((white[:, None] + sigma2[:, None] * u - gamma[None, :]) ** 2).sum(axis=1)
+    lags = np.asarray(lags, float)
+    if gap is None:
+        w, u = np.ones((len(phis), len(lags))), 1.0 - phis[:, None] ** lags[None, :]
+    else:
+        gap = np.ascontiguousarray(gap, float)
+        w, u = _detrended_cached(float(phi_max), tuple(int(t) for t in lags), gap.tobytes())
+        w = np.broadcast_to(w, u.shape)
+    # Every φ of the grid at once: for each, the 2 × 2 normal equations of the columns [w, a_φ] (well
+    # conditioned: the two differ for every φ of the grid), solved in closed form.
+    sww, swu, suu = (w * w).sum(axis=1), (w * u).sum(axis=1), (u * u).sum(axis=1)
+    swg, sug = w @ gamma, u @ gamma
+    det = sww * suu - swu * swu
+    white = (suu * swg - swu * sug) / det
+    sigma2 = (sww * sug - swu * swg) / det
+    misfit = ((white[:, None] * w + sigma2[:, None] * u - gamma[None, :]) ** 2).sum(axis=1)
     ok = (white >= 0) & (sigma2 >= 0)
     return [(float(f), float(p), float(v)) for f, p, v in zip(misfit[ok], phis[ok], sigma2[ok])]
+
+
+@functools.lru_cache(maxsize=16)
+def _detrended_cached(phi_max: float, lags: tuple[int, ...], gap: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`detrended_variograms` on the grid of ``phi_max``, kept for the next channel of the same
+    run (yoke, roll and force share its samples) and the next run of the same stroke: ~12 ms each."""
+    phis = 1.0 - np.geomspace(0.3, 1.0 - phi_max, _GRID)
+    w, a = detrended_variograms(phis, np.array(lags), np.frombuffer(gap, float))
+    w.setflags(write=False)
+    a.setflags(write=False)
+    return w, a
+
+
+def detrended_variograms(phis: np.ndarray, lags: np.ndarray, gap: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The expected variograms, at ``lags``, of a stroke difference of n = len(gap) samples after a
+    line in the sample index is removed: (w of white noise of unit variance, shape (lags,); a of the two
+    strokes' AR(1) noise per unit of 2σ_c², shape (φ, lags)).
+
+    The stroke difference's AR(1) part has covariance 2σ_c²·(R − g gᵀ): R_ij = φ^|i−j| (both strokes
+    at the same speed), and g_i = φ^gap_i, since the two readings of sample i lie 2·gap_i samples
+    apart and so share part of the noise (near the turning point, nearly all). Removing the line is
+    the projection M = I − X(XᵀX)⁻¹Xᵀ, X = [1, k]; the variogram of M C M at lag τ is a sum of squared
+    lag differences, and the lag difference of X(XᵀX)⁻¹ is the constant τ·q (q its slope's row of
+    (XᵀX)⁻¹), so every term is in closed form or telescopes (R·X: sums of φ^|i−m| and m·φ^|i−m|).
+    Without this the line removed takes a large part of the slowest noise unseen, and φ 0.999 of 0.4 µm
+    read 0.997 of 0.29 µm (median of 20 draws)."""
+    n = len(gap)
+    k = np.arange(n, dtype=float)
+    x = np.stack([np.ones(n), k], axis=1)
+    q = np.linalg.inv(x.T @ x)[:, 1]                                # lag difference of X Q: τ·q
+    lags = np.asarray(lags, int)
+    tau = lags.astype(float)
+    span = n - tau                                                   # pairs at each lag
+
+    def band(v: np.ndarray) -> np.ndarray:
+        """Σ_k (v_{k+τ} − v_k) per lag, telescoped (the last τ minus the first τ): (..., n) -> (..., lags)."""
+        c = np.cumsum(v, axis=-1)
+        return (c[..., -1:] - c[..., n - 1 - lags]) - c[..., lags - 1]
+
+    line = x @ q                                                     # X q: what the lag differences remove
+    # White: R = I.
+    w = (2.0 * span - 2.0 * tau * band(line) + span * tau ** 2 * (line @ line)) / (2.0 * span)
+    # AR(1): R X q in closed form per φ (sums of φ^|i−m| and of m·φ^|i−m| over the run).
+    phi = np.asarray(phis, float)[:, None]
+    log_phi = np.log(phi)
+    power = np.exp(log_phi * np.arange(n + 1.0))                     # φ^j, j = 0 … n
+    a_up = (1.0 - power[:, 1:]) / (1.0 - phi)                        # Σ_{j≤i} φ^j
+    both = a_up + a_up[:, ::-1] - 1.0                                # Σ_m φ^|i−m|
+    s1 = phi * (1.0 - (k + 1.0) * power[:, :n] + k * power[:, 1:]) / (1.0 - phi) ** 2   # Σ_{j≤i} j φ^j
+    r_line = q[0] * both + q[1] * (k * both - s1 + s1[:, ::-1])      # R X q
+    r_part = (2.0 * span * (1.0 - phi ** tau) - 2.0 * tau * band(r_line)
+              + span * tau ** 2 * (r_line @ line)[:, None])
+    # The rank-one part g gᵀ, projected: its lag differences are Δg − τ·(gᵀ X q).
+    g = np.exp(log_phi * np.asarray(gap, float)[None, :])
+    c = g @ line                                                      # per φ
+    dg2 = np.stack([((g[:, t:] - g[:, :-t]) ** 2).sum(axis=1) for t in lags], axis=1)
+    g_part = dg2 - 2.0 * tau * c[:, None] * band(g) + span * tau ** 2 * c[:, None] ** 2
+    return w, (r_part - g_part) / (2.0 * span)
 
 
 def inflation(contribution: np.ndarray, noise: ColouredNoise, sigma_white: float) -> float:
