@@ -24,7 +24,6 @@ from rackqc.pipeline.diagnose import (
 )
 from rackqc.pipeline.diagnose.diagnosis import prepare
 from rackqc.pipeline.diagnose.fit import fit_model, model_residuals
-from rackqc.pipeline.diagnose.model_form import term_name
 from rackqc.pipeline.diagnose.run import GAIN_COLUMNS
 from rackqc.pipeline.diagnose.rundata import stored_run_data
 from rackqc.pipeline.diagnose.selection import DELTA_BIC_THRESHOLD
@@ -304,13 +303,12 @@ def report_for(store, view: GearSetView, test: str = TEST) -> tuple[dict, Stored
 GROUP_COLUMNS = {"station": "station", "batch": "batch", "day": "tested_on", "pinion lot": "pinion_lot"}
 
 
-def stored_gains(row: Mapping) -> list[dict]:
+def stored_gains(row: Mapping) -> dict[str, dict]:
     """A stored diagnosis's constant gains (``diagnoses.<short>_gain``, ``_gain_stderr``) as the report's
-    candidates carry them, for the population's gain test; none where the row has none."""
-    return [{"effect": term_name("gain", short), "channels": [short], "params": {"g": row[gain]},
-             "stderr": {"g": row[stderr]}}
-            for short, (gain, stderr) in GAIN_COLUMNS.items()
-            if row.get(gain) is not None and row.get(stderr) is not None and not pd.isna(row[gain])]
+    ``gains`` carries them, for the population's gain test; none where the row has none."""
+    return {short: {"g": row[gain], "stderr": row[stderr]} for short, (gain, stderr) in GAIN_COLUMNS.items()
+            if row.get(gain) is not None and row.get(stderr) is not None
+            and not pd.isna(row[gain]) and not pd.isna(row[stderr])}
 
 
 def stored_population(conn, filters, by: str | None, model: str = ANALYTICAL) -> list[dict]:
@@ -336,5 +334,6 @@ def stored_population(conn, filters, by: str | None, model: str = ANALYTICAL) ->
                         "candidates": [{"effect": e, "channels": c.split("+"), "params": p, "units": u,
                                         "amplitude_params": amplitudes.get(e, [])}
                                        for e, c, p, u in zip(mine["effect"], mine["channels"], mine["params"],
-                                                             mine["units"])] + stored_gains(row)})
+                                                             mine["units"])],
+                        "gains": stored_gains(row)})
     return list(diagnose_population(reports, by="group").groups)

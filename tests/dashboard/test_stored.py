@@ -166,8 +166,7 @@ def test_the_stored_population_is_what_diagnosing_the_stored_reports_gives(night
         night, "SELECT d.gear_set_serial, d.roll_gain, d.roll_gain_stderr FROM diagnoses d JOIN model_versions v "
                "ON v.id = d.model_version_id WHERE v.name = 'analytical' AND d.status = 'ok'")}
     for serial, report in reports.items():
-        [roll] = [c for c in report["candidates"] if c["effect"] == "model_form:gain:roll"]
-        assert gains[serial] == (roll["params"]["g"], roll["stderr"]["g"])
+        assert gains[serial] == (report["gains"]["roll"]["g"], report["gains"]["roll"]["stderr"])
 
 
 def test_missing_effects_per_serial_are_the_stored_reports(night):
@@ -229,8 +228,8 @@ def test_the_population_gain_warning_reads_in_plant_words():
     from rackqc.read.diagnosis import warning_words
 
     reports = [{"gear_set": f"S{i}", "missing": [], "unexplained": [], "meta": {"station": "EOL-2"},
-                "candidates": [{"effect": "model_form:gain:roll", "channels": ["roll"], "params": {"g": g},
-                                "stderr": {"g": 0.027}}]} for i, g in enumerate([0.08, -0.07, 0.09, -0.06, 0.07])]
+                "candidates": [], "gains": {"roll": {"g": g, "stderr": 0.027}}}
+               for i, g in enumerate([0.08, -0.07, 0.09, -0.06, 0.07])]
     [group] = diagnose_population(reports, by="station").groups
     head, rest = warning_words(group["warnings"][0], group, "station")
     assert head == "The roll of station EOL-2 follows the prediction with a gain off 1"

@@ -37,9 +37,8 @@ def test_independent_pinions_or_a_few_gear_sets_are_not_flagged():
 
 def gains(serial: str, yoke: tuple[float, float], roll: tuple[float, float], unexplained=(), station="EOL-1") -> dict:
     """A report reduced to what the population's gain test reads: each channel's constant gain (g, σ)."""
-    candidates = [{"effect": f"model_form:gain:{ch}", "channels": [ch], "params": {"g": g}, "stderr": {"g": se}}
-                  for ch, (g, se) in (("yoke", yoke), ("roll", roll))]
-    return {"gear_set": serial, "missing": [], "candidates": candidates, "meta": {"station": station},
+    return {"gear_set": serial, "missing": [], "candidates": [], "meta": {"station": station},
+            "gains": {"yoke": {"g": yoke[0], "stderr": yoke[1]}, "roll": {"g": roll[0], "stderr": roll[1]}},
             "unexplained": [{"channel": ch, "domain": "position"} for ch in unexplained]}
 
 

@@ -87,9 +87,7 @@ def test_a_gain_error_below_one_runs_reach_is_what_the_population_warns_of(tmp_p
     wrong = [c.gear_set for c, d in zip(cases, reports) if grade("gain", plant, c, d)["false"]]
     assert len(wrong) <= allowed(len(cases), 0.02), f"seed {seed}: a catalogue effect in {wrong}"
     warned = population_gains(reports)
-    fitted = [(c.truth.get("model_errors"), [(x.name, x.params, x.stderr) for x in r.candidates if "gain" in x.name])
-              for c, r in zip(cases, reports)]
-    assert warned, f"seed {seed}: no population gain warning; truth and fitted gains {fitted}"
+    assert warned, f"seed {seed}: no population gain warning; fitted gains {[r.to_dict()['gains'] for r in reports]}"
     assert all("probably the baseline model" in w["description"] for w in warned)
 
 

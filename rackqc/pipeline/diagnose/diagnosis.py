@@ -88,6 +88,9 @@ class Diagnosis:
     mesh_phase: :func:`~rackqc.domain.kinematics.mesh_phase` of the run; below
     about 0.05 a per-tooth pinion pattern cannot be told from CMM scatter.
     note: why nothing could be diagnosed, when no channel has a residual.
+    gains: per channel (canonical name) the constant gain g the run reads, measured ≈ (1 + g) ×
+    prediction, and its standard error, concluded or not: one run's is 1-4 σ for a baseline 5-10 %
+    off, its station's runs together show it (:func:`~rackqc.pipeline.diagnose.population.gain_warnings`).
     """
 
     gear_set: str
@@ -101,10 +104,12 @@ class Diagnosis:
     threshold: float = DELTA_BIC_THRESHOLD
     mesh_phase: float = float("nan")
     note: str = ""
+    gains: Mapping[str, tuple[float, float]] = field(default_factory=dict)
 
     def to_dict(self) -> dict:
         """The report as JSON-ready data: ``gear_set``, ``model``, ``channels`` (by short name),
-        ``candidates``, ``missing``, ``unexplained``, and ``test``, ``meta``, ``method``."""
+        ``candidates``, ``missing``, ``unexplained``, and ``test``, ``meta``, ``method``, ``gains``
+        ({short name: {"g", "stderr"}}; not in the ``--json`` contract, rackqc.read.explain.contract)."""
         return {
             "gear_set": self.gear_set, "model": self.model, "test": self.test, "meta": dict(self.meta),
             "method": {"criterion": "delta_bic", "threshold": self.threshold, "structure_margin": STRUCTURE_MARGIN},
@@ -116,6 +121,7 @@ class Diagnosis:
             "unexplained": [_clean({"channel": SHORT_NAMES[s.channel], "description": s.description,
                                     "fraction_of_residual": s.fraction_of_residual, "domain": s.domain,
                                     "detail": s.detail}) for s in self.unexplained],
+            "gains": {SHORT_NAMES[c]: _clean({"g": g, "stderr": se}) for c, (g, se) in self.gains.items()},
         }
 
     def to_json(self, **kwargs) -> str:
@@ -137,9 +143,13 @@ class Diagnosis:
             amplitudes=tuple(c.get("amplitude_params", ()))) for c in d["candidates"])
         unexplained = tuple(Structure(SHORT_TO_CANONICAL[u["channel"]], u["domain"], u["description"],
                                       u["fraction_of_residual"], u.get("detail", {})) for u in d["unexplained"])
+        gains = {SHORT_TO_CANONICAL[k]: (float("nan") if v["g"] is None else v["g"],
+                                         float("nan") if v["stderr"] is None else v["stderr"])
+                 for k, v in d.get("gains", {}).items()}
         return cls(d["gear_set"], d["model"], d.get("test", ""), channels, candidates, tuple(d["missing"]),
                    unexplained, d.get("meta", {}), d.get("method", {}).get("threshold", DELTA_BIC_THRESHOLD),
-                   d.get("mesh_phase") if d.get("mesh_phase") is not None else float("nan"), d.get("note", ""))
+                   d.get("mesh_phase") if d.get("mesh_phase") is not None else float("nan"), d.get("note", ""),
+                   gains)
 
 
 def diagnose(run_data: RunData, product: Product, rack: RackGeometry,
@@ -226,9 +236,11 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     note = "" if problem.channels else (
         "nothing to compare: the baseline has no value on this run"
         + (f" (the rack geometry misses spaces {rack.missing_spaces()})" if rack.missing_spaces() else ""))
-    candidates = tuple(c for c in selection.candidates if not is_model_form(c.name) or _kind(c.name) == "gain")
+    candidates = tuple(c for c in selection.candidates if not is_model_form(c.name))
+    gains = {c.channels[0]: (c.params["g"], c.stderr.get("g", float("nan")))
+             for c in selection.candidates if _kind(c.name) == "gain" and "g" in c.params}
     return Diagnosis(run_data.gear_set, model, run_data.test, channels, candidates, missing,
-                     unexplained, dict(run_data.meta), threshold, phase, note)
+                     unexplained, dict(run_data.meta), threshold, phase, note, gains)
 
 
 def prepare(run_data: RunData, product: Product, rack: RackGeometry,

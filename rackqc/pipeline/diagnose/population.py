@@ -36,7 +36,6 @@ from scipy import stats
 from rackqc.effects.builtin import BUILTIN_EFFECTS
 from rackqc.effects.pinion_locked import PinionLockedEffect
 from rackqc.pipeline.diagnose.diagnosis import Diagnosis
-from rackqc.pipeline.diagnose.model_form import term_name
 
 Report = Diagnosis | Mapping | str
 Grouping = str | Callable[[dict], Any] | Mapping[str, Any] | None
@@ -157,8 +156,9 @@ def physics_warnings(effects: list[dict], n_sets: int) -> list[dict]:
 def gain_warnings(ds: list[dict]) -> list[dict]:
     """Per channel, a gain of the baseline the group's runs show together and none alone (module docstring).
 
-    Each report's constant gain is its candidate ``model_form:gain:<channel>`` (g and its standard
-    error); a gear set whose run reports structure or a concluded effect on that channel is left out.
+    Each report's constant gain is its ``gains[<channel>]`` (g and its standard error,
+    :attr:`Diagnosis.gains`); a gear set whose run reports structure or a concluded effect on that
+    channel is left out.
     """
     out = []
     for channel in ("yoke", "roll"):
@@ -190,15 +190,14 @@ def gain_warnings(ds: list[dict]) -> list[dict]:
 
 def _gains(ds: list[dict], channel: str) -> tuple[np.ndarray, np.ndarray]:
     """(g, σ of g) of the channel's constant gain over the reports whose run shows nothing on it."""
-    term = term_name("gain", channel)
     pairs = []
     for d in ds:
         shows = any(u["channel"] == channel for u in d.get("unexplained", [])) or any(
             channel in c.get("channels", ()) for c in d["candidates"] if c["effect"] in d["missing"])
-        gain = next((c for c in d["candidates"] if c["effect"] == term), None)
+        gain = d.get("gains", {}).get(channel)
         if shows or gain is None:
             continue
-        g, se = gain["params"].get("g"), (gain.get("stderr") or {}).get("g")
+        g, se = gain.get("g"), gain.get("stderr")
         if g is not None and se is not None and np.isfinite(se) and se > 0:
             pairs.append((g, se))
     values = np.array(pairs, float).reshape(-1, 2)

@@ -48,7 +48,6 @@ from rackqc.pipeline.diagnose.key import (  # noqa: F401 (RULES_VERSION: the sta
     input_hash,
     other_baseline,
 )
-from rackqc.pipeline.diagnose.model_form import term_name
 from rackqc.pipeline.diagnose.rundata import RunData, measured_channels, stored_run_data
 from rackqc.pipeline.parallel import executor, worker_count
 
@@ -286,9 +285,8 @@ def diagnosis_rows(task: GearSetTask, job: Job, report: dict) -> tuple[dict, lis
         channel = report["channels"].get(short, {})
         row[rms_column], row[floor_column] = channel.get("rms_residual"), channel.get("noise_floor")
     for short, (gain_column, stderr_column) in GAIN_COLUMNS.items():
-        gain = next((c for c in report["candidates"] if c["effect"] == term_name("gain", short)), None)
-        row[gain_column] = None if gain is None else gain["params"].get("g")
-        row[stderr_column] = None if gain is None else (gain.get("stderr") or {}).get("g")
+        gain = report.get("gains", {}).get(short, {})
+        row[gain_column], row[stderr_column] = gain.get("g"), gain.get("stderr")
     unexplained = [{k: u[k] for k in ("channel", "domain", "description", "fraction_of_residual")}
                    for u in report["unexplained"]]
     row |= {"n_missing": len(report["missing"]), "n_unexplained": len(unexplained), "unexplained": unexplained,
