@@ -31,7 +31,7 @@ from typing import Any, Callable, Iterable, Mapping
 
 import numpy as np
 import pandas as pd
-from scipy import stats
+from scipy import special
 
 from rackqc.effects.builtin import BUILTIN_EFFECTS
 from rackqc.effects.pinion_locked import PinionLockedEffect
@@ -170,8 +170,9 @@ def gain_warnings(ds: list[dict]) -> list[dict]:
         weight = 1.0 / se ** 2
         mean = float(np.sum(weight * g) / np.sum(weight))
         mean_se = float(1.0 / np.sqrt(np.sum(weight)))
-        p_scatter = float(stats.chi2.sf(np.sum(z ** 2), n))
-        p_mean = float(2.0 * stats.norm.sf(abs(mean) / mean_se))
+        # χ²_n's and the normal's upper tails, from scipy.special (scipy.stats costs ~1 s to import)
+        p_scatter = float(special.gammaincc(n / 2.0, np.sum(z ** 2) / 2.0))
+        p_mean = float(special.erfc(abs(mean) / mean_se / np.sqrt(2.0)))
         if min(p_scatter, p_mean) >= GAIN_P:
             continue
         label = {"yoke": "yoke travel", "roll": "roll"}[channel]
