@@ -45,7 +45,7 @@ from rackqc.effects.builtin import BUILTIN_EFFECTS
 from rackqc.physics.analytical import AnalyticalModel
 from rackqc.physics.geometry import RackGeometry
 from rackqc.pipeline.diagnose import diagnose, from_bench_run
-from rackqc.pipeline.diagnose.coloured import _detrended_cached
+from rackqc.pipeline.diagnose.coloured import clear_variogram_cache
 from rackqc.pipeline.ingest.bench_csv import read_bench_csv
 from rackqc.pipeline.ingest.bench_tdms import read_bench_tdms
 from rackqc.pipeline.ingest.calypso import read_calypso
@@ -108,7 +108,7 @@ def main() -> None:
             for _ in range(args.repeat):
                 # Each night's run is new to the worker: its coloured-noise variograms are computed
                 # once per run (kept only for the run's other channels), so each repeat starts cold.
-                _detrended_cached.cache_clear()
+                clear_variogram_cache()
                 w0, c0 = time.perf_counter(), time.process_time()
                 report = diagnose(data, product, rack, predicted[name], effects=effects, model=name)
                 best_wall = min(best_wall, time.perf_counter() - w0)

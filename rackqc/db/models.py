@@ -314,6 +314,10 @@ class QualityFlag(Base):
 
 # --- diagnosis (rackqc.pipeline.diagnose.run; docs/diagnosis.md, "Stored diagnoses") ------------
 
+#: Short channel name -> the (constant gain, its standard error) columns of ``diagnoses``.
+DIAGNOSIS_GAIN_COLUMNS = {"yoke": ("yoke_gain", "yoke_gain_stderr"), "roll": ("roll_gain", "roll_gain_stderr")}
+
+
 class Diagnosis(Base):
     """The diagnosis of a gear set's latest rack-drive run against one stored baseline prediction.
 

@@ -13,6 +13,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 import pandas as pd
 
+from rackqc.db.models import DIAGNOSIS_GAIN_COLUMNS
 from rackqc.domain.channels import SHORT_NAMES, BenchTest, compound_symbol
 from rackqc.pipeline.diagnose import (
     RunData,
@@ -24,7 +25,6 @@ from rackqc.pipeline.diagnose import (
 )
 from rackqc.pipeline.diagnose.diagnosis import prepare
 from rackqc.pipeline.diagnose.fit import fit_model, model_residuals
-from rackqc.pipeline.diagnose.run import GAIN_COLUMNS
 from rackqc.pipeline.diagnose.rundata import stored_run_data
 from rackqc.pipeline.diagnose.selection import DELTA_BIC_THRESHOLD
 from rackqc.read.gearset import ANALYTICAL, MULTIBODY, WITH_EFFECTS, GearSetView, align, analytical, multibody
@@ -201,7 +201,7 @@ def warning_words(w: dict, group: dict, by: str) -> tuple[str, str]:
     group's runs show together (``model_gain``; rackqc.pipeline.diagnose.population)."""
     if w["kind"] == "model_gain":
         head = (f"The {w['effect'].removeprefix('gain on the ')} of {by} {group['group']} follows the prediction "
-                "with a gain off 1")
+                "with gains beyond what each run's CMM allows")
         rest = (f": over {w['n_sets']} gear sets whose runs alone show nothing there, the gains average "
                 f"{1 + w['gain_mean']:.3f} ± {w['gain_mean_stderr']:.3f} and scatter {w['rms_z']:.1f}× their "
                 "standard errors: probably the baseline model, too small to see in one run.")
@@ -306,7 +306,7 @@ GROUP_COLUMNS = {"station": "station", "batch": "batch", "day": "tested_on", "pi
 def stored_gains(row: Mapping) -> dict[str, dict]:
     """A stored diagnosis's constant gains (``diagnoses.<short>_gain``, ``_gain_stderr``) as the report's
     ``gains`` carries them, for the population's gain test; none where the row has none."""
-    return {short: {"g": row[gain], "stderr": row[stderr]} for short, (gain, stderr) in GAIN_COLUMNS.items()
+    return {short: {"g": row[gain], "stderr": row[stderr]} for short, (gain, stderr) in DIAGNOSIS_GAIN_COLUMNS.items()
             if row.get(gain) is not None and row.get(stderr) is not None
             and not pd.isna(row[gain]) and not pd.isna(row[stderr])}
 

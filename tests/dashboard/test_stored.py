@@ -160,13 +160,27 @@ def test_the_stored_population_is_what_diagnosing_the_stored_reports_gives(night
         for mine, theirs in zip(got[station]["effects"], g["effects"]):
             assert mine["params"]["size"]["mean"] == pytest.approx(theirs["params"]["size"]["mean"], rel=1e-12)
         assert got[station]["unexplained"] == g["unexplained"]
-        # The population's gain test, from the diagnoses' gain columns alone.
-        assert got[station]["warnings"] == pytest.approx(g["warnings"], rel=1e-12)
+    # The population's gain test from the diagnoses' gain columns alone: every gear set in one group,
+    # and every test's numbers shown (GAIN_P 1: a warning whatever the p-values).
+    from rackqc.pipeline.diagnose import population
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(population, "GAIN_P", 1.0)
+        with night.connect() as conn:
+            [stored] = stored_population(conn, queries.Filters(), None)
+        [recomputed] = diagnose_population(reports.values()).groups
+    # (the yoke's runout, concluded on most of this plant's gear sets, leaves too few for a yoke test)
+    assert [w["channel"] for w in stored["warnings"]] == [w["channel"] for w in recomputed["warnings"]]
+    assert "roll" in [w["channel"] for w in stored["warnings"]]
+    for mine, theirs in zip(stored["warnings"], recomputed["warnings"]):
+        for key in ("n_sets", "gain_mean", "gain_mean_stderr", "gain_rms_excess", "rms_z", "p_scatter", "p_mean"):
+            assert mine[key] == pytest.approx(theirs[key], rel=1e-12), key
     gains = {serial: (g, se) for serial, g, se in _stored(
         night, "SELECT d.gear_set_serial, d.roll_gain, d.roll_gain_stderr FROM diagnoses d JOIN model_versions v "
                "ON v.id = d.model_version_id WHERE v.name = 'analytical' AND d.status = 'ok'")}
     for serial, report in reports.items():
         assert gains[serial] == (report["gains"]["roll"]["g"], report["gains"]["roll"]["stderr"])
+    assert len(gains) == len(reports) and all(se > 0 for _, se in gains.values())
 
 
 def test_missing_effects_per_serial_are_the_stored_reports(night):
@@ -232,5 +246,5 @@ def test_the_population_gain_warning_reads_in_plant_words():
                for i, g in enumerate([0.08, -0.07, 0.09, -0.06, 0.07])]
     [group] = diagnose_population(reports, by="station").groups
     head, rest = warning_words(group["warnings"][0], group, "station")
-    assert head == "The roll of station EOL-2 follows the prediction with a gain off 1"
+    assert head == "The roll of station EOL-2 follows the prediction with gains beyond what each run's CMM allows"
     assert "over 5 gear sets whose runs alone show nothing there" in rest and "too small to see in one run" in rest

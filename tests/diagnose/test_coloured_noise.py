@@ -151,6 +151,28 @@ def test_the_slowest_noise_is_read_near_its_size_now_that_the_line_removed_is_mo
     weights = []
     for _ in range(60):
         found = estimate_coloured(rng.normal(0.0, 0.35, n) + ar1_noise(0.999, 0.4, n, rng), s, kin.direction, 0.35)
+        assert found is not None, "AR(1) φ 0.999 of 0.4 µm read as white"
         phi, sigma = found.slowest or (found.phi, found.sigma)
         weights.append(sigma ** 2 / (1.0 - phi))
     assert np.median(weights) >= 0.8 * 0.4 ** 2 / (1.0 - 0.999), np.median(weights)
+
+
+@pytest.mark.parametrize("down_first", [False, True])
+def test_the_strokes_time_apart_is_read_from_the_samples_whichever_stroke_comes_first(down_first, monkeypatch):
+    """The gap of coloured.estimate_coloured: half the samples between the two strokes' readings of a
+    position, 0.5 at the turn and growing by one a sample away from it, in run samples (``sample``),
+    so a channel that skips samples keeps the run's times."""
+    from rackqc.pipeline.diagnose import coloured
+
+    seen = []
+    monkeypatch.setattr(coloured, "_fit_variogram", lambda lags, gamma, phi_max, gap=None: seen.append(gap) or [])
+    n = 6400
+    up = np.linspace(0.0, 80.0, n // 2)
+    s = np.concatenate([up[::-1], up] if down_first else [up, up[::-1]])
+    direction = np.concatenate([-np.ones(n // 2), np.ones(n // 2)] if down_first else [np.ones(n // 2), -np.ones(n // 2)])
+    coloured.estimate_coloured(np.zeros(n), s, direction, 1.0)
+    gap = seen[0]
+    assert gap.min() == pytest.approx(0.5) and np.allclose(np.abs(np.diff(gap)), 1.0)
+    # The same run with every sample's index doubled (a channel read every other sample): twice the gap.
+    coloured.estimate_coloured(np.zeros(n), s, direction, 1.0, sample=2.0 * np.arange(n))
+    np.testing.assert_allclose(seen[1], 2.0 * gap)

@@ -52,7 +52,7 @@ def test_gains_each_run_cannot_conclude_are_seen_by_the_group():
     assert warning["rms_z"] == pytest.approx(np.sqrt(np.mean(np.square(np.array(sizes) / 0.027))))
     assert warning["p_scatter"] == pytest.approx(chi2.sf(np.sum(np.square(np.array(sizes) / 0.027)), 8))
     # The spread beyond the standard errors: √(mean g² − σ²), 7.3 % here.
-    assert warning["gain_spread"] == pytest.approx(np.sqrt(np.mean(np.square(sizes)) - 0.027 ** 2))
+    assert warning["gain_rms_excess"] == pytest.approx(np.sqrt(np.mean(np.square(sizes)) - 0.027 ** 2))
     assert "roll follows the prediction with a gain" in warning["description"]
     # One sign for all: the weighted mean is off zero as well.
     same = diagnose_population([gains(f"S{i}", (0.0, 0.05), (0.06, 0.027)) for i in range(8)]).groups[0]
@@ -69,3 +69,6 @@ def test_gains_as_their_errors_say_or_few_or_shown_by_their_own_runs_are_not_fla
     shown = right[:8] + [gains("T", (0.0, 0.05), (0.5, 0.027), unexplained=["roll"])]
     assert diagnose_population(shown).groups[0]["warnings"] == []
     assert diagnose_population(right[:8] + [gains("T", (0.0, 0.05), (0.5, 0.027))]).groups[0]["warnings"]
+    # A gain the run could not fit (None, NaN) is left out, not a warning of NaNs.
+    unfitted = right[:8] + [gains(f"U{i}", (float("nan"), 0.05), (float("nan"), 0.027)) for i in range(8)]
+    assert diagnose_population(unfitted).groups[0]["warnings"] == []

@@ -69,8 +69,9 @@ def population_gains(reports) -> list[dict]:
     return [w for w in diagnose_population(reports).groups[0]["warnings"] if w["kind"] == "model_gain"]
 
 
-#: Gear sets of the gain test: at 8 the group's test finds the sample plant's gain in 97 % (resampled
-#: from 40 gear sets' fitted gains), at 12 in 99.98 %.
+#: Gear sets of the gain test. Resampling one plant's 40 fitted gains, 8 would find the gain in 97 %
+#: and 12 in 99.98 %; but plants differ (one session seed's, gains drawn near 5 %, gave p = 0.004 at
+#: 12), so 24, which 12 of 12 session seeds passed.
 N_GAIN_SETS = 24
 
 

@@ -91,11 +91,16 @@ class ColouredNoise:
 
 
 def estimate_coloured(residual: np.ndarray, rack_position_mm: np.ndarray, direction: np.ndarray,
-                      sigma_white: float) -> ColouredNoise | None:
-    """The channel's AR(1) noise from the stroke difference (module docstring), None when none shows."""
+                      sigma_white: float, sample: np.ndarray | None = None) -> ColouredNoise | None:
+    """The channel's AR(1) noise from the stroke difference (module docstring), None when none shows.
+
+    ``sample``: each value's index among the run's samples (its time in samples; default 0, 1, …):
+    a channel whose baseline has gaps skips samples, and the two strokes' shared noise at the turn
+    goes by the time between their readings."""
     r = np.asarray(residual, float)
     s = np.asarray(rack_position_mm, float)
     d = np.asarray(direction)
+    t = np.arange(len(r), dtype=float) if sample is None else np.asarray(sample, float)
     up, down = np.flatnonzero(d > 0), np.flatnonzero(d < 0)
     if len(up) < 3 * LAGS[-1] or len(down) < 3 * LAGS[-1]:
         return None
@@ -104,7 +109,7 @@ def estimate_coloured(residual: np.ndarray, rack_position_mm: np.ndarray, direct
     rows = up[inside]
     diff = r[rows] - np.interp(s[rows], s[down][order], r[down][order])
     # Half the time between the two samples of each position: where the strokes' noise cancels.
-    gap = 0.5 * np.abs(np.interp(s[rows], s[down][order], down[order].astype(float)) - rows)
+    gap = 0.5 * np.abs(np.interp(s[rows], s[down][order], t[down][order]) - t[rows])
     k = np.arange(len(diff), dtype=float)
     diff = diff - np.polyval(np.polyfit(k, diff, 1), k)
     lags = np.array([lag for lag in LAGS if lag < len(diff) // 2])
@@ -154,6 +159,11 @@ def _fit_variogram(lags: np.ndarray, gamma: np.ndarray, phi_max: float,
     return [(float(f), float(p), float(v)) for f, p, v in zip(misfit[ok], phis[ok], sigma2[ok])]
 
 
+def clear_variogram_cache() -> None:
+    """Forget the detrended variograms kept between runs (a benchmark's repeat starts cold)."""
+    _detrended_cached.cache_clear()
+
+
 @functools.lru_cache(maxsize=16)
 def _detrended_cached(phi_max: float, lags: tuple[int, ...], gap: bytes) -> tuple[np.ndarray, np.ndarray]:
     """:func:`detrended_variograms` on the grid of ``phi_max``, kept for the next channel of the same
@@ -177,7 +187,8 @@ def detrended_variograms(phis: np.ndarray, lags: np.ndarray, gap: np.ndarray) ->
     lag differences, and the lag difference of X(XᵀX)⁻¹ is the constant τ·q (q its slope's row of
     (XᵀX)⁻¹), so every term is in closed form or telescopes (R·X: sums of φ^|i−m| and m·φ^|i−m|).
     Without this the line removed takes a large part of the slowest noise unseen, and φ 0.999 of 0.4 µm
-    read 0.997 of 0.29 µm (median of 20 draws)."""
+    read φ 0.998 of 0.27 µm (medians of 100 draws). R is written in the stroke difference's own sample
+    order, which assumes its samples are consecutive (a channel without gaps in its baseline)."""
     n = len(gap)
     k = np.arange(n, dtype=float)
     x = np.stack([np.ones(n), k], axis=1)

@@ -267,7 +267,7 @@ def coloured_noise(problem: Problem, remaining: Mapping[str, np.ndarray], kin: K
     out = {}
     for name, ch in problem.channels.items():
         found = estimate_coloured(remaining[name], kin.rack_position_mm[ch.rows], kin.direction[ch.rows],
-                                  ch.noise.sigma_white)
+                                  ch.noise.sigma_white, sample=ch.rows)
         if found:
             out[name] = found
     return out

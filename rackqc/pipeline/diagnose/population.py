@@ -14,13 +14,17 @@ patterns spread far more) is what a baseline model error looks like, the same sh
 model showing up on every gear set; the group's ``warnings`` say so.
 
 And it sees what no single run can: a gain on the prediction. One run's constant gain has a standard
-error of 3-5 % on the roll and the yoke travel (the CMM's per-space scatter is most of what a gain
-moves), so a baseline 5-10 % off in gain is 1-4 σ in each run and is not concluded there. Over a
+error of about 3 % on the roll and 5 % on the yoke travel on the sample plant (the CMM's per-space
+scatter is most of what a gain moves), so a baseline 5-10 % off in gain is 1-4 σ in each run and is not concluded there. Over a
 group's gear sets the fitted gains of a right baseline scatter as their standard errors say (z = g/σ,
 Σz² is χ² with n degrees of freedom; their weighted mean is within its own error of 0); a wrong one
 makes them scatter wider or sit off zero. :func:`gain_warnings` tests both per channel, over the gear
-sets whose run shows nothing on that channel (what a run shows, it reports itself), and warns when
-chance would give what is seen with probability below :data:`GAIN_P`.
+sets whose run shows nothing on that channel, and warns when chance would give what is seen with
+probability below :data:`GAIN_P`. A run that shows the gain itself (or anything else on the channel)
+reports it in its own report and is left out here: so a station whose gains are large enough for each
+run to show them gets those runs' findings, not a population warning. The gain is fitted under white
+noise (it is not weighed under coloured noise); strong coloured noise would widen its scatter, which the
+rates of docs/diagnosis.md measure (no station warning under the coloured-noise rows).
 """
 
 from __future__ import annotations
@@ -177,15 +181,18 @@ def gain_warnings(ds: list[dict]) -> list[dict]:
             continue
         label = {"yoke": "yoke travel", "roll": "roll"}[channel]
         rms_z = float(np.sqrt(np.mean(z ** 2)))
-        spread = float(np.sqrt(max(np.mean(g ** 2 - se ** 2), 0.0)))
+        # The RMS of g beyond what the standard errors explain, about zero (the mean included).
+        excess = float(np.sqrt(max(np.mean(g ** 2 - se ** 2), 0.0)))
+        p = min(p_scatter, p_mean)
+        chance = f"p = {p:.0e}" if p > 1e-300 else "p < 1e-300"
         out.append({"effect": f"gain on the {label}", "kind": "model_gain", "channel": channel, "n_sets": n,
-                    "gain_mean": mean, "gain_mean_stderr": mean_se, "gain_spread": spread, "rms_z": rms_z,
+                    "gain_mean": mean, "gain_mean_stderr": mean_se, "gain_rms_excess": excess, "rms_z": rms_z,
                     "p_scatter": p_scatter, "p_mean": p_mean, "description": (
                         f"the {label} follows the prediction with a gain that is off beyond what each run's "
                         f"CMM allows: over {n} gear sets whose runs alone show nothing on the {label}, the "
                         f"gains (1 + g) average {1 + mean:.3f} ± {mean_se:.3f} and scatter {rms_z:.1f}× their "
-                        f"standard errors (about ±{100 * spread:.0f} % beyond them; chance: p = "
-                        f"{min(p_scatter, p_mean):.0e}): probably the baseline model, too small to show in one run")})
+                        f"standard errors (about ±{100 * excess:.0f} % beyond them; chance: {chance}): "
+                        "probably the baseline model, too small to show in one run")})
     return out
 
 
@@ -199,7 +206,7 @@ def _gains(ds: list[dict], channel: str) -> tuple[np.ndarray, np.ndarray]:
         if shows or gain is None:
             continue
         g, se = gain.get("g"), gain.get("stderr")
-        if g is not None and se is not None and np.isfinite(se) and se > 0:
+        if g is not None and se is not None and np.isfinite(g) and np.isfinite(se) and se > 0:
             pairs.append((g, se))
     values = np.array(pairs, float).reshape(-1, 2)
     return values[:, 0], values[:, 1]

@@ -60,10 +60,6 @@ POOL_FROM = 40
 IN_CHUNK = 500
 
 
-#: Short channel name -> its (constant gain, standard error) columns of ``diagnoses``.
-GAIN_COLUMNS = {"yoke": ("yoke_gain", "yoke_gain_stderr"), "roll": ("roll_gain", "roll_gain_stderr")}
-
-
 def channel_columns() -> dict[str, tuple[str, str]]:
     """Short channel name -> its (RMS, noise floor) columns of ``diagnoses``: the channels the
     rack drive records and a model predicts, named ``<short>_rms_<unit>`` (yoke_rms_um)."""
@@ -284,7 +280,7 @@ def diagnosis_rows(task: GearSetTask, job: Job, report: dict) -> tuple[dict, lis
     for short, (rms_column, floor_column) in channel_columns().items():
         channel = report["channels"].get(short, {})
         row[rms_column], row[floor_column] = channel.get("rms_residual"), channel.get("noise_floor")
-    for short, (gain_column, stderr_column) in GAIN_COLUMNS.items():
+    for short, (gain_column, stderr_column) in m.DIAGNOSIS_GAIN_COLUMNS.items():
         gain = report.get("gains", {}).get(short, {})
         row[gain_column], row[stderr_column] = gain.get("g"), gain.get("stderr")
     unexplained = [{k: u[k] for k in ("channel", "domain", "description", "fraction_of_residual")}
@@ -305,7 +301,7 @@ def _row(task: GearSetTask, job: Job, status: str, error: str | None) -> dict:
             "status": status, "error": error, "n_missing": 0, "n_unexplained": 0, "unexplained": [], "report": None,
             "input_hash": job.input_hash, "computed_at": datetime.now(),
             **{column: None for pair in channel_columns().values() for column in pair},
-            **{column: None for pair in GAIN_COLUMNS.values() for column in pair}}
+            **{column: None for pair in m.DIAGNOSIS_GAIN_COLUMNS.values() for column in pair}}
 
 
 def _where(task: GearSetTask, job: Job) -> str:
