@@ -45,6 +45,10 @@ def allowed(n: int, rate: float) -> int:
     ("model error: position_shift", {"model_errors": ("position_shift",)}),
     ("model error: engagement_shape", {"model_errors": ("engagement_shape",)}),
     ("AR(1) yoke noise φ 0.99, σ 0.2 µm", {"coloured_noise": {"yoke_position": (0.99, 0.2)}}),
+    # The slowest the issue asks for, at the white noise's size, on each channel: 2 of 100 each in
+    # docs/diagnosis.md's rates (two seeds of 50).
+    ("AR(1) yoke noise φ 0.999, σ 0.4 µm", {"coloured_noise": {"yoke_position": (0.999, 0.4)}}),
+    ("AR(1) roll noise φ 0.999, σ 0.0006°", {"coloured_noise": {"rack_roll": (0.999, 0.0006)}}),
 ])
 def test_a_wrong_model_or_coloured_noise_concludes_no_catalogue_effect_and_the_floor_is_the_truths(
         name, plant, tmp_path, read_plant, seed_for):
