@@ -55,6 +55,23 @@ def test_slow_sensor_drift_below_the_white_noise_is_not_taken_for_an_effect(tmp_
     assert len(model_form) <= 1, f"seed {seed}: {model_form}"
 
 
+def test_the_noise_is_read_again_once_the_slow_terms_that_took_it_are_dropped(tmp_path, read_plant):
+    """A known draw, not a fresh one (rates.py --sets 50 --seed 90317, the φ 0.999 yoke row, gear set 3):
+    a gain in time and a friction selected beside a drift took the slow noise with them, the residual
+    after the three showed AR(1) φ 0.985 of 0.21 µm, both were dropped as noise, and the drift, weighed
+    under that lighter noise, was concluded. Read again from the residual without them the noise is
+    φ 0.9993 of 0.44 µm (truth 0.999, 0.4), under which the drift is noise too."""
+    seed = 3306064300
+    generate_plant(tmp_path, 3, seed, coloured_noise={"yoke_position": (0.999, 0.4)})
+    case = next(c for c in read_plant(tmp_path, seed) if c.gear_set == "GS26-00003")
+    d = diagnose(case.run, case.product, case.rack, case.prediction())
+    assert d.missing == (), d.missing
+    drift = next(c for c in d.candidates if c.name == "thermal_drift")
+    assert drift.selected is False and any("coloured sensor noise" in p for p in drift.problems), drift.problems
+    # The noise named in the reason is the one read last, near the truth's slowness.
+    assert any("φ 0.999" in p for p in drift.problems), drift.problems
+
+
 def test_white_noise_is_seldom_read_as_coloured_and_the_rates_ar1_noise_always_is(kin, seed_for):
     """Without the flat-variogram test (coloured.WHITE_MISFIT_SHARE) white noise alone read as coloured
     in 68 % of runs, and a slow term's Δχ² was then divided by up to 60: a real effect went unconcluded.

@@ -217,11 +217,7 @@ def _diagnose(run_data: RunData, product: Product, rack: RackGeometry,
     selection = drop_inconsistent(problem, selection, segments, lambda name: pinion_locked(problem, name))
     folds = position_folds(run_data.kinematics.rack_position_mm, BLOCK_PITCHES * product.transverse_pitch_mm)
     selection = drop_unpredictive(problem, selection, folds, lambda name: not is_model_form(name))
-    coloured = coloured_noise(problem, model_residuals(problem, selection.final), run_data.kinematics)
-    # Every term but the constant gain (see UNWEIGHED_FORMS): coloured noise mimics model forms too;
-    # these only under noise that is clearly coloured (coloured.CLEAR).
-    selection = drop_noise_explained(problem, selection, coloured, threshold,
-                                     lambda name: _kind(name) not in UNWEIGHED_FORMS, is_model_form)
+    selection = weigh_coloured_noise(problem, selection, run_data.kinematics, threshold)
     remaining = model_residuals(problem, selection.final)
     floors = refine_floor(problem, selection.final, remaining, run_data.kinematics, product, threshold,
                           expected, _channels(baseline_prediction), rack.position_mm)
@@ -260,6 +256,27 @@ def prepare(run_data: RunData, product: Product, rack: RackGeometry,
     if model_form:
         candidates += model_form_terms(predicted, other[1] if other else None, other[0] if other else "", dilution)
     return build_problem(raw_residuals(run_data, predicted), ctx, candidates)
+
+
+def weigh_coloured_noise(problem: Problem, selection: Selection, kin: Kinematics, threshold: float) -> Selection:
+    """The selection without the terms the channels' coloured noise explains, the noise estimated again
+    from the residual each time terms are dropped, until none is.
+
+    The noise is read from the residual after the selected terms, and slow terms take part of a slow
+    noise with them: a gain in time and a friction selected beside a "thermal drift" on a clean run
+    left AR(1) φ 0.985 of 0.21 µm to be seen where the residual without them shows φ 0.999 of 0.44 µm,
+    and the drift, weighed under the lighter noise, was concluded (3 of 50 clean gear sets under
+    φ 0.999 of 0.4 µm, docs/diagnosis.md "Noise read again"). Once those terms are dropped as noise,
+    their share is noise and is read as such. It never brings a term back."""
+    while True:
+        coloured = coloured_noise(problem, model_residuals(problem, selection.final), kin)
+        # Every term but the constant gain (see UNWEIGHED_FORMS): coloured noise mimics model forms too;
+        # these only under noise that is clearly coloured (coloured.CLEAR).
+        weighed = drop_noise_explained(problem, selection, coloured, threshold,
+                                       lambda name: _kind(name) not in UNWEIGHED_FORMS, is_model_form)
+        if weighed.selected == selection.selected:
+            return weighed
+        selection = weighed
 
 
 def coloured_noise(problem: Problem, remaining: Mapping[str, np.ndarray], kin: Kinematics) -> dict[str, ColouredNoise]:
