@@ -14,7 +14,12 @@ import pytest
 from rackqc.effects.base import EffectContext
 from rackqc.effects.builtin import BUILTIN_EFFECTS, for_product
 from rackqc.pipeline.diagnose import diagnose
-from rackqc.pipeline.diagnose.consistency import revolution_segments, segment_disagreement
+from rackqc.pipeline.diagnose.consistency import (
+    REPEAT_SHARE,
+    repeat_variance,
+    revolution_segments,
+    segment_disagreement,
+)
 from rackqc.sample_data.plant import generate_plant
 
 
@@ -68,3 +73,31 @@ def test_segments_are_one_revolution_wide_and_the_chi2_counts_what_differs():
     assert segment_disagreement([np.array([1.0])] * 3, cov) == (pytest.approx(0.0), 2)
     chi2, dof = segment_disagreement([np.array([1.0]), np.array([1.0]), np.array([1.3])], cov)
     assert dof == 2 and chi2 == pytest.approx(6.0)             # mean 1.1: (0.1² + 0.1² + 0.2²)/0.01
+
+
+def test_the_revolutions_may_differ_by_a_share_of_the_effects_size_per_unit():
+    """REPEAT_SHARE of the largest |amplitude| of the same unit, squared, beside each revolution's
+    errors; a parameter of another unit gets its own unit's share (a term with µm and degrees)."""
+    from types import SimpleNamespace
+
+    from rackqc.effects.base import Parameter
+
+    term = SimpleNamespace(parameters=(Parameter("a", "um", 0, -50, 50, amplitude=True),
+                                       Parameter("phase", "deg", 0, 0, 360),
+                                       Parameter("b", "um", 0, -50, 50, amplitude=True),
+                                       Parameter("tilt", "deg", 0, -1, 1, amplitude=True)))
+    got = repeat_variance(term, [0, 2, 3], {"a": 4.0, "phase": 100.0, "b": -10.0, "tilt": 0.02})
+    assert got == pytest.approx([(REPEAT_SHARE * 10.0) ** 2] * 2 + [(REPEAT_SHARE * 0.02) ** 2])
+
+
+def test_a_large_pitch_pattern_is_not_refused_for_a_mismatch_of_a_few_percent(tmp_path, read_plant):
+    """A known draw, not a fresh one (the fresh-clone CI of 2026-12-21, session seed 1808378448): a
+    16.6 µm pitch pattern hidden alone was refused for one tooth reading 8.9 ± 0.2 µm in one revolution
+    and 7.9 ± 0.2 µm in another (χ² 41.9 on 12 dof, where 32.9 is the 0.1 % point); each revolution's
+    fit is right to its noise, the linear pattern is not right to 0.2 µm in 17. With 5 % of the
+    pattern allowed beside the errors it is named; the runout of 8 and 20 µm above is still refused."""
+    seed = 2951356553
+    generate_plant(tmp_path, 1, seed, hidden=("pinion_pitch",))
+    case = read_plant(tmp_path, seed)[0]
+    d = diagnose(case.run, case.product, case.rack, case.prediction())
+    assert d.missing == ("pinion_pitch",), [(c.name, c.problems) for c in d.candidates if c.problems]

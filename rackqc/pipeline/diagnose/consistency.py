@@ -167,6 +167,14 @@ def _without(problem: Problem, selection: Selection, kept: list[str], notes: dic
 
 #: False-alarm probability of the per-revolution agreement test.
 CONSISTENCY_ALPHA = 1e-3
+#: How closely a pinion error is asked to repeat from revolution to revolution beyond the fits' own
+#: errors: this share of its size (its largest amplitude parameter of that unit in the whole run's
+#: fit), added to each revolution's standard errors. Without it the test of a large effect asks the
+#: linear effect to match the bench to its noise: a 16.6 µm pitch pattern, hidden alone, was refused
+#: for teeth 8.9 ± 0.2 against 7.9 ± 0.2 µm (χ² 41.9 on 12 dof; 10.0 with a 2 % share, 2.5 with 5 %,
+#: docs/diagnosis.md "Repeat to within 5 %"), while a runout of 8 µm on one half of the rack and
+#: 20 µm on the other stays far beyond it.
+REPEAT_SHARE = 0.05
 
 
 def revolution_segments(rack_position_mm: np.ndarray, travel_per_rev_mm: float) -> np.ndarray:
@@ -209,12 +217,21 @@ def drop_inconsistent(problem: Problem, selection: Selection, segments: np.ndarr
         term = problem.terms[n]
         amps = [i for i, p in enumerate(term.parameters) if p.amplitude]
         estimates = [np.array([f.fits[n].params[term.parameters[i].name] for i in amps]) for f in fits]
-        covariances = [f.fits[n].cov[np.ix_(amps, amps)] for f in fits]
-        chi2, dof = segment_disagreement(estimates, covariances)
+        own = [f.fits[n].cov[np.ix_(amps, amps)] for f in fits]
+        repeat = np.diag(repeat_variance(term, amps, selection.final.fits[n].params))
+        chi2, dof = segment_disagreement(estimates, [c + repeat for c in own])
         if dof <= 0 or chi2 <= float(chdtri(dof, CONSISTENCY_ALPHA)):
             continue
-        notes[n] = _disagreement_words(n, term, amps, estimates, covariances, chi2, dof)
+        notes[n] = _disagreement_words(n, term, amps, estimates, own, chi2, dof)
     return _without(problem, selection, [n for n in kept if n not in notes], notes)
+
+
+def repeat_variance(term, amps: Sequence[int], params: Mapping[str, float]) -> np.ndarray:
+    """Per amplitude parameter, (REPEAT_SHARE × the effect's size in that parameter's unit)²: what the
+    revolutions may differ by beyond their errors (:data:`REPEAT_SHARE`)."""
+    units = [term.parameters[i].unit for i in amps]
+    size = {u: max(abs(params[term.parameters[i].name]) for i, v in zip(amps, units) if v == u) for u in set(units)}
+    return np.array([(REPEAT_SHARE * size[u]) ** 2 for u in units])
 
 
 def _disagreement_words(name, term, amps, estimates, covariances, chi2, dof) -> str:
@@ -226,5 +243,5 @@ def _disagreement_words(name, term, amps, estimates, covariances, chi2, dof) -> 
     lo, hi = int(np.argmin(values[:, j])), int(np.argmax(values[:, j]))
     p = term.parameters[amps[j]]
     return (f"{name}'s {p.name} differs between revolutions: {values[lo, j]:.3g} ± {errors[lo, j]:.2g} {p.unit} "
-            f"vs {values[hi, j]:.3g} ± {errors[hi, j]:.2g} {p.unit} (χ² {chi2:.1f} on {dof} dof): "
-            "a pinion error repeats every revolution")
+            f"vs {values[hi, j]:.3g} ± {errors[hi, j]:.2g} {p.unit} (χ² {chi2:.1f} on {dof} dof, "
+            f"{REPEAT_SHARE:.0%} of its size allowed beside the errors): a pinion error repeats every revolution")

@@ -23,7 +23,8 @@ from collections.abc import Mapping
 #: diagnosis-6: a model-form term yields to a plug-in that explains as much χ², whatever its parameters.
 #: diagnosis-7: the report keeps each channel's constant gain (the population's gain test reads it),
 #: and the coloured noise's variogram models the line removed and the strokes' shared noise.
-#: diagnosis-8: the coloured noise is read again each time terms are dropped as noise.
+#: diagnosis-8: the coloured noise is read again each time terms are dropped as noise, and a pinion
+#: error need repeat between revolutions only to within 5 % of its size beside the fits' errors.
 RULES_VERSION = "diagnosis-8"
 #: The baseline model versions (no effects) whose predictions of a run compete with each other: each
 #: one's diagnosis gets the other's stored prediction of the same run as a model-form term.
