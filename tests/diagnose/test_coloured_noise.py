@@ -121,12 +121,13 @@ def test_a_slow_term_is_weighed_under_the_slowest_noise_the_run_cannot_rule_out(
 
 def test_the_variogram_fit_of_every_phi_at_once_is_the_least_squares_fit_of_each():
     """The closed-form 2 × 2 solve over the whole φ grid agrees with numpy's lstsq one φ at a time."""
-    from rackqc.pipeline.diagnose.coloured import LAGS, _fit_variogram
+    from rackqc.pipeline.diagnose.coloured import LAGS, _fit_variogram, _phi_grid
 
     lags = np.array(LAGS, float)
     rng = np.random.default_rng(3)
     gamma = 0.3 + 0.05 * (1.0 - 0.995 ** lags) + rng.normal(0.0, 0.002, len(lags))
-    fits = _fit_variogram(lags, gamma, 1.0 - 2.0 / 3000)
+    phis = _phi_grid(1.0 - 2.0 / 3000)
+    fits = _fit_variogram(phis, np.ones(len(lags)), 1.0 - phis[:, None] ** lags[None, :], gamma)
     assert len(fits) > 10
     for misfit, phi, v in fits:
         design = np.column_stack([np.ones(len(lags)), 1.0 - phi ** lags])
@@ -182,7 +183,9 @@ def test_the_strokes_time_apart_is_read_from_the_samples_whichever_stroke_comes_
     from rackqc.pipeline.diagnose import coloured
 
     seen = []
-    monkeypatch.setattr(coloured, "_fit_variogram", lambda lags, gamma, phi_max, gap=None: seen.append(gap) or [])
+    real = coloured._detrended_cached
+    monkeypatch.setattr(coloured, "_detrended_cached",
+                        lambda phi_max, lags, gap: seen.append(np.frombuffer(gap, float)) or real(phi_max, lags, gap))
     n = 6400
     up = np.linspace(0.0, 80.0, n // 2)
     s = np.concatenate([up[::-1], up] if down_first else [up, up[::-1]])

@@ -114,7 +114,9 @@ def estimate_coloured(residual: np.ndarray, rack_position_mm: np.ndarray, direct
     diff = diff - np.polyval(np.polyfit(k, diff, 1), k)
     lags = np.array([lag for lag in LAGS if lag < len(diff) // 2])
     gamma = np.array([0.5 * float(np.mean((diff[lag:] - diff[:-lag]) ** 2)) for lag in lags])
-    fits = _fit_variogram(lags, gamma, 1.0 - SLOWEST / len(diff), gap)
+    phi_max = 1.0 - SLOWEST / len(diff)
+    w, a = _detrended_cached(phi_max, tuple(int(t) for t in lags), np.ascontiguousarray(gap, float).tobytes())
+    fits = _fit_variogram(_phi_grid(phi_max), w, a, gamma)
     if not fits:
         return None
     misfit, phi, sigma2 = min(fits)
@@ -131,30 +133,26 @@ def estimate_coloured(residual: np.ndarray, rack_position_mm: np.ndarray, direct
                          (flat - misfit) / misfit if misfit > 0 else float("inf"))
 
 
-def _fit_variogram(lags: np.ndarray, gamma: np.ndarray, phi_max: float,
-                   gap: np.ndarray | None = None) -> list[tuple[float, float, float]]:
-    """(misfit, φ, v) of γ(τ) ≈ W·w(τ) + v·a_φ(τ), W and v ≥ 0 by least squares, for each φ ≤ phi_max
-    of the grid where both are.
+def _phi_grid(phi_max: float) -> np.ndarray:
+    """The φ the variogram is fitted for: 1 − φ from 0.3 down to 1 − ``phi_max``, evenly in its log."""
+    return 1.0 - np.geomspace(0.3, 1.0 - phi_max, _GRID)
 
-    ``gap``: per sample of the stroke difference, half the samples between its two strokes' readings;
-    with it, w and a_φ are the variograms a white and an AR(1) stroke difference of unit variance have
-    *after* the line over the run is removed (:func:`detrended_variograms`); without, 1 and 1 − φ^τ."""
-    phis = 1.0 - np.geomspace(0.3, 1.0 - phi_max, _GRID)
-    lags = np.asarray(lags, float)
-    if gap is None:
-        w, u = np.ones((len(phis), len(lags))), 1.0 - phis[:, None] ** lags[None, :]
-    else:
-        gap = np.ascontiguousarray(gap, float)
-        w, u = _detrended_cached(float(phi_max), tuple(int(t) for t in lags), gap.tobytes())
-        w = np.broadcast_to(w, u.shape)
+
+def _fit_variogram(phis: np.ndarray, w: np.ndarray, a: np.ndarray,
+                   gamma: np.ndarray) -> list[tuple[float, float, float]]:
+    """(misfit, φ, v) of γ(τ) ≈ W·w(τ) + v·a_φ(τ), W and v ≥ 0 by least squares, for each φ of
+    ``phis`` where both are: ``w`` the white part's variogram per lag (or per φ and lag), ``a`` the
+    AR(1) part's per φ and lag (:func:`detrended_variograms`; for a stroke difference without the
+    line removed, 1 and 1 − φ^τ)."""
+    w = np.broadcast_to(w, a.shape)
     # Every φ of the grid at once: for each, the 2 × 2 normal equations of the columns [w, a_φ] (well
     # conditioned: the two differ for every φ of the grid), solved in closed form.
-    sww, swu, suu = (w * w).sum(axis=1), (w * u).sum(axis=1), (u * u).sum(axis=1)
-    swg, sug = w @ gamma, u @ gamma
+    sww, swu, suu = (w * w).sum(axis=1), (w * a).sum(axis=1), (a * a).sum(axis=1)
+    swg, sug = w @ gamma, a @ gamma
     det = sww * suu - swu * swu
     white = (suu * swg - swu * sug) / det
     sigma2 = (sww * sug - swu * swg) / det
-    misfit = ((white[:, None] * w + sigma2[:, None] * u - gamma[None, :]) ** 2).sum(axis=1)
+    misfit = ((white[:, None] * w + sigma2[:, None] * a - gamma[None, :]) ** 2).sum(axis=1)
     ok = (white >= 0) & (sigma2 >= 0)
     return [(float(f), float(p), float(v)) for f, p, v in zip(misfit[ok], phis[ok], sigma2[ok])]
 
@@ -168,8 +166,7 @@ def clear_variogram_cache() -> None:
 def _detrended_cached(phi_max: float, lags: tuple[int, ...], gap: bytes) -> tuple[np.ndarray, np.ndarray]:
     """:func:`detrended_variograms` on the grid of ``phi_max``, kept for the next channel of the same
     run (yoke, roll and force share its samples) and the next run of the same stroke: ~12 ms each."""
-    phis = 1.0 - np.geomspace(0.3, 1.0 - phi_max, _GRID)
-    w, a = detrended_variograms(phis, np.array(lags), np.frombuffer(gap, float))
+    w, a = detrended_variograms(_phi_grid(phi_max), np.array(lags), np.frombuffer(gap, float))
     w.setflags(write=False)
     a.setflags(write=False)
     return w, a
