@@ -24,6 +24,7 @@ from rackqc.pipeline.diagnose import (
     synchronous_average,
 )
 from rackqc.pipeline.diagnose.diagnosis import prepare
+from rackqc.pipeline.diagnose.population import GAIN_CHANNELS
 from rackqc.pipeline.diagnose.fit import fit_model, model_residuals
 from rackqc.pipeline.diagnose.rundata import stored_run_data
 from rackqc.pipeline.diagnose.selection import DELTA_BIC_THRESHOLD
@@ -200,7 +201,7 @@ def warning_words(w: dict, group: dict, by: str) -> tuple[str, str]:
     in most gear sets of a group at one size (``probable_model_error``) or a gain of the baseline the
     group's runs show together (``model_gain``; rackqc.pipeline.diagnose.population)."""
     if w["kind"] == "model_gain":
-        head = (f"The {w['effect'].removeprefix('gain on the ')} of {by} {group['group']} follows the prediction "
+        head = (f"The {GAIN_CHANNELS[w['channel']]} of {by} {group['group']} follows the prediction "
                 "with gains beyond what each run's CMM allows")
         rest = (f": over {w['n_sets']} gear sets whose runs alone show nothing there, the gains average "
                 f"{1 + w['gain_mean']:.3f} ± {w['gain_mean_stderr']:.3f} and scatter {w['rms_z']:.1f}× their "

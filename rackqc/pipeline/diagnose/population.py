@@ -52,6 +52,8 @@ MIN_SETS = 5
 STEADY_CV = 0.25
 #: A group's gains (at least MIN_SETS) are flagged when chance gives their scatter or mean below this.
 GAIN_P = 1e-4
+#: The channels the gain test reads (the report's short names), in the warnings' words.
+GAIN_CHANNELS = {"yoke": "yoke travel", "roll": "roll"}
 PINION_LOCKED = frozenset(n for n, e in BUILTIN_EFFECTS.items() if issubclass(e, PinionLockedEffect))
 
 
@@ -165,7 +167,7 @@ def gain_warnings(ds: list[dict]) -> list[dict]:
     channel is left out.
     """
     out = []
-    for channel in ("yoke", "roll"):
+    for channel, label in GAIN_CHANNELS.items():
         g, se = _gains(ds, channel)
         n = len(g)
         if n < MIN_SETS:
@@ -179,7 +181,6 @@ def gain_warnings(ds: list[dict]) -> list[dict]:
         p_mean = float(special.erfc(abs(mean) / mean_se / np.sqrt(2.0)))
         if min(p_scatter, p_mean) >= GAIN_P:
             continue
-        label = {"yoke": "yoke travel", "roll": "roll"}[channel]
         rms_z = float(np.sqrt(np.mean(z ** 2)))
         # The RMS of g beyond what the standard errors explain, about zero (the mean included).
         excess = float(np.sqrt(max(np.mean(g ** 2 - se ** 2), 0.0)))
