@@ -45,8 +45,8 @@ def allowed(n: int, rate: float) -> int:
     ("model error: position_shift", {"model_errors": ("position_shift",)}),
     ("model error: engagement_shape", {"model_errors": ("engagement_shape",)}),
     ("AR(1) yoke noise φ 0.99, σ 0.2 µm", {"coloured_noise": {"yoke_position": (0.99, 0.2)}}),
-    # The slowest the issue asks for, at the white noise's size, on each channel: 2 of 100 each in
-    # docs/diagnosis.md's rates (two seeds of 50).
+    # The slowest the issue asks for, at the white noise's size, on each channel: 3 and 4 of 200 in
+    # docs/diagnosis.md's rates (four seeds of 50, "Noise read again").
     ("AR(1) yoke noise φ 0.999, σ 0.4 µm", {"coloured_noise": {"yoke_position": (0.999, 0.4)}}),
     ("AR(1) roll noise φ 0.999, σ 0.0006°", {"coloured_noise": {"rack_roll": (0.999, 0.0006)}}),
 ])
